@@ -1,0 +1,369 @@
+"""The ``flowgraph`` command line.
+
+::
+
+    flowgraph run FILE [--set id.port=VALUE]... [--ticks N] [--rate HZ] [--json] [--watch] [--nodes PATH]
+    flowgraph validate FILE... [--nodes PATH]     exit 0, or file:line:col: message lines and exit 1
+    flowgraph nodes [PREFIX]                      every node type, its ports, one line of doc
+    flowgraph describe TYPE [--json]              one node type in full
+    flowgraph dot FILE [--mermaid]                the graph as Graphviz DOT or Mermaid
+    flowgraph schema                              the JSON Schema of graph files
+
+Exit codes: 0 success; 1 a node ended in error (run) or the file is invalid
+(validate); 2 the command could not start (bad file, bad arguments).
+Values given with ``--set`` are read as YAML scalars (``3``, ``0.5``, ``true``,
+``[1, 2]``, ``text``).  Node logs and the run summary go to stderr, outputs to
+stdout, so ``--json`` output can be piped.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import signal
+import sys
+import time
+from typing import Any, Sequence
+
+import yaml
+
+from . import __version__
+from .errors import FlowgraphError, GraphValidationError, NodeError
+from .graph import Graph, to_jsonable
+from .loop import run_loop
+from .registry import Registry
+from .spec import read_graph, resolve
+
+__all__ = ["main"]
+
+
+def _registry(args: argparse.Namespace) -> Registry:
+    return Registry.default(args.nodes or ())
+
+
+def _print_errors(exc: GraphValidationError) -> None:
+    for e in exc.errors:
+        print(str(e), file=sys.stderr)
+
+
+def _parse_set(items: Sequence[str]) -> list[tuple[str, Any]]:
+    out = []
+    for item in items:
+        target, sep, text = item.partition("=")
+        if not sep or "." not in target:
+            raise FlowgraphError(f"--set {item!r}: expected id.port=value")
+        try:
+            value = yaml.safe_load(text) if text.strip() else ""
+        except yaml.YAMLError:
+            value = text
+        out.append((target.strip(), value))
+    return out
+
+
+def _show_value(value: Any) -> str:
+    if isinstance(value, float):
+        return repr(value)
+    data = to_jsonable(value)
+    if isinstance(data, (dict, list)):
+        text = json.dumps(data)
+        return text if len(text) < 2000 else text[:1997] + "..."
+    return str(data)
+
+
+def _print_outputs(graph: Graph) -> None:
+    for name, value in graph.outputs.items():
+        print(f"{name} = {_show_value(value)}")
+
+
+def _log_problems(graph: Graph, seen: dict[str, tuple]) -> None:
+    """Log node errors and warnings to stderr, each once until it changes."""
+    for nid, st in graph.problems.items():
+        key = (st.state, st.message, tuple(st.warnings))
+        if seen.get(nid) == key:
+            continue
+        seen[nid] = key
+        rn = graph.nodes[graph.scheduler.position[nid]]
+        if st.state in ("error", "skipped"):
+            print(f"{st.state}: node {nid!r} ({rn.spec.type}): {st.message}", file=sys.stderr)
+        for w in st.warnings:
+            print(f"warning: node {nid!r} ({rn.spec.type}): {w}", file=sys.stderr)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    registry = _registry(args)
+    spec = read_graph(args.file)
+    graph = Graph(spec, registry)
+    for target, value in _parse_set(args.set or []):
+        graph.set(target, value)
+    ticks = args.ticks if args.ticks is not None else spec.run.ticks
+    if ticks is None:
+        ticks = None if args.watch else 1
+    if ticks == 0:
+        ticks = None
+    rate = args.rate if args.rate is not None else spec.run.rate
+    if args.watch and rate is None:
+        rate = 10.0
+    seen: dict[str, tuple] = {}
+    last_outputs: dict[str, str] = {}
+    watch_state = {"mtime": _mtime(args.file), "checked": time.monotonic()}
+    slow_reports = {"n": 0}
+
+    def on_tick(k: int) -> None:
+        if args.watch:
+            _maybe_reload(args.file, graph, watch_state)
+        _log_problems(graph, seen)
+        if args.trace or args.watch:
+            if args.json:
+                print(json.dumps({"tick": k, **graph.report()}), flush=True)
+            else:
+                shown = {n: _show_value(v) for n, v in graph.outputs.items()}
+                if shown != last_outputs:
+                    print(f"[tick {k}] " + ", ".join(f"{n} = {v}" for n, v in shown.items()), flush=True)
+                    last_outputs.clear()
+                    last_outputs.update(shown)
+
+    def on_slow(k: int, took: float) -> None:
+        slow_reports["n"] += 1
+        if slow_reports["n"] <= 5 or slow_reports["n"] % 100 == 0:
+            print(f"slow tick {k}: {took * 1e3:.2f} ms, period {1e3 / rate:.2f} ms"
+                  f" ({slow_reports['n']} slow so far)", file=sys.stderr)
+
+    previous = signal.getsignal(signal.SIGTERM)
+    signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        stats = run_loop(graph, ticks=ticks, rate=rate, on_tick=on_tick, on_slow=on_slow)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        graph.close()
+    _log_problems(graph, seen)
+    if args.json:
+        print(json.dumps({**graph.report(), "stats": stats.as_dict()}, indent=None if args.trace else 2))
+    elif not (args.trace or args.watch):
+        _print_outputs(graph)
+    if not args.quiet and (stats.ticks > 1 or rate or stats.interrupted):
+        print(("stopped: " if stats.interrupted else "") + stats.summary(), file=sys.stderr)
+    return 1 if any(st.state == "error" for st in graph.problems.values()) else 0
+
+
+def _raise_interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+def _mtime(path: str) -> float:
+    try:
+        return os.stat(path).st_mtime_ns
+    except OSError:
+        return 0.0
+
+
+def _maybe_reload(path: str, graph: Graph, state: dict[str, Any]) -> None:
+    now = time.monotonic()
+    if now - state["checked"] < 0.2:
+        return
+    state["checked"] = now
+    m = _mtime(path)
+    if m == state["mtime"] or m == 0.0:
+        return
+    state["mtime"] = m
+    try:
+        changes = graph.update(read_graph(path))
+    except GraphValidationError as exc:
+        print(f"{path} changed but is invalid; still running the previous graph:", file=sys.stderr)
+        _print_errors(exc)
+        return
+    except (FlowgraphError, OSError) as exc:
+        print(f"{path} changed but could not be loaded ({exc}); still running the previous graph", file=sys.stderr)
+        return
+    print(f"reloaded {path}: kept {len(changes['kept'])}, rebuilt {len(changes['added'])}, "
+          f"removed {len(changes['removed'])} nodes", file=sys.stderr)
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    registry = _registry(args)
+    bad = 0
+    for path in args.files:
+        try:
+            resolve(read_graph(path), registry)
+        except GraphValidationError as exc:
+            _print_errors(exc)
+            bad += 1
+        except OSError as exc:
+            print(f"{path}: {exc.strerror or exc}", file=sys.stderr)
+            bad += 1
+        else:
+            if not args.quiet:
+                print(f"{path}: ok")
+    return 1 if bad else 0
+
+
+def _port_list(ports: dict) -> str:
+    return ", ".join(ports) if ports else ""
+
+
+def cmd_nodes(args: argparse.Namespace) -> int:
+    registry = _registry(args)
+    names = [n for n in registry.names() if not args.prefix or n.startswith(args.prefix)]
+    if args.json:
+        print(json.dumps({n: _describe(registry.get(n)) for n in names}, indent=2))
+        return 0
+    width = max((len(n) for n in names), default=10)
+    for n in names:
+        nt = registry.get(n)
+        ins = "(dynamic)" if nt.dynamic_ports else f"({_port_list(nt.inputs)})"
+        params = f" [{_port_list(nt.params)}]" if nt.params else ""
+        print(f"{n:<{width}}  {ins}{params} -> {_port_list(nt.outputs)}  {nt.summary}".rstrip())
+    return 0
+
+
+def _port_info(p: Any, kind: str) -> dict[str, Any]:
+    info: dict[str, Any] = {"type": p.port_type.name}
+    if kind != "output":
+        from .node import REQUIRED
+        info["required"] = p.default is REQUIRED
+        if p.default is not REQUIRED:
+            info["default"] = to_jsonable(p.default)
+    if kind == "input":
+        info["access"] = "list" if p.takes_list else "item"
+    if getattr(p, "unit", None):
+        info["unit"] = p.unit
+    if getattr(p, "choices", None):
+        info["choices"] = list(p.choices)
+    if p.doc:
+        info["doc"] = p.doc
+    return info
+
+
+def _describe(nt: Any) -> dict[str, Any]:
+    return {"type": nt.name, "doc": nt.doc, "module": nt.module, "stateful": nt.stateful,
+            "time_driven": nt.time_driven, "dynamic_ports": nt.dynamic_ports is not None,
+            "params": {k: _port_info(p, "param") for k, p in nt.params.items()},
+            "inputs": {k: _port_info(p, "input") for k, p in nt.inputs.items()},
+            "outputs": {k: _port_info(p, "output") for k, p in nt.outputs.items()}}
+
+
+def cmd_describe(args: argparse.Namespace) -> int:
+    registry = _registry(args)
+    nt = registry.get(args.type)
+    d = _describe(nt)
+    if args.json:
+        print(json.dumps(d, indent=2))
+        return 0
+    print(nt.name)
+    print("=" * len(nt.name))
+    if nt.doc:
+        print(nt.doc)
+    print(f"\nmodule: {nt.module}" + ("   (stateful)" if nt.stateful else "   (pure)")
+          + ("   (time-driven)" if nt.time_driven else ""))
+    for section in ("params", "inputs", "outputs"):
+        ports = d[section]
+        if not ports and not (section == "inputs" and d["dynamic_ports"]):
+            continue
+        print(f"\n{section}:")
+        if section == "inputs" and d["dynamic_ports"]:
+            print("  (depend on the params; see the doc above)")
+        for name, info in ports.items():
+            bits = [info["type"]]
+            if "unit" in info:
+                bits.append(f"unit {info['unit']}")
+            if section != "outputs":
+                bits.append("required" if info["required"] else f"default {json.dumps(info.get('default'))}")
+            if info.get("access") == "list":
+                bits.append("list access")
+            if "choices" in info:
+                bits.append("one of " + ", ".join(map(str, info["choices"])))
+            doc = f"  {info['doc']}" if info.get("doc") else ""
+            print(f"  {name:<14} {', '.join(bits)}{doc}")
+    return 0
+
+
+def cmd_dot(args: argparse.Namespace) -> int:
+    from .export import to_dot, to_mermaid
+    spec = read_graph(args.file)
+    sys.stdout.write(to_mermaid(spec) if args.mermaid else to_dot(spec))
+    return 0
+
+
+def cmd_schema(args: argparse.Namespace) -> int:
+    from .schema import GRAPH_SCHEMA
+    print(json.dumps(GRAPH_SCHEMA, indent=2))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="flowgraph", description="Run and inspect flowgraph graph files.")
+    p.add_argument("--version", action="version", version=f"flowgraph {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def with_nodes(sp: argparse.ArgumentParser) -> None:
+        sp.add_argument("--nodes", action="append", metavar="PATH",
+                        help="load custom node types from a .py file or a folder (repeatable)")
+
+    r = sub.add_parser("run", help="run a graph file and print its outputs")
+    r.add_argument("file")
+    r.add_argument("--set", action="append", metavar="ID.PORT=VALUE", help="set an input or param (repeatable)")
+    r.add_argument("--ticks", type=int, help="number of ticks (0: until Ctrl-C); default from the file, else 1")
+    r.add_argument("--rate", type=float, help="ticks per second; default from the file, else as fast as possible")
+    r.add_argument("--json", action="store_true", help="print outputs, node states and stats as JSON")
+    r.add_argument("--watch", action="store_true", help="reload the file when it changes, keeping node state")
+    r.add_argument("--trace", action="store_true", help="print the outputs after every tick")
+    r.add_argument("-q", "--quiet", action="store_true", help="no node logs or run summary on stderr")
+    with_nodes(r)
+    r.set_defaults(func=cmd_run)
+
+    v = sub.add_parser("validate", help="check graph files; print file:line:col: message for each problem")
+    v.add_argument("files", nargs="+")
+    v.add_argument("-q", "--quiet", action="store_true", help="print nothing for valid files")
+    with_nodes(v)
+    v.set_defaults(func=cmd_validate)
+
+    n = sub.add_parser("nodes", help="list every node type with its ports")
+    n.add_argument("prefix", nargs="?", help="only types starting with this, e.g. core.")
+    n.add_argument("--json", action="store_true")
+    with_nodes(n)
+    n.set_defaults(func=cmd_nodes)
+
+    d = sub.add_parser("describe", help="one node type in full: ports, types, defaults, units, doc")
+    d.add_argument("type")
+    d.add_argument("--json", action="store_true")
+    with_nodes(d)
+    d.set_defaults(func=cmd_describe)
+
+    g = sub.add_parser("dot", help="print the graph as Graphviz DOT (or Mermaid)")
+    g.add_argument("file")
+    g.add_argument("--mermaid", action="store_true", help="Mermaid flowchart instead of DOT")
+    g.set_defaults(func=cmd_dot)
+
+    s = sub.add_parser("schema", help="print the JSON Schema of graph files")
+    s.set_defaults(func=cmd_schema)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    quiet = getattr(args, "quiet", False)
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    root = logging.getLogger("flowgraph")
+    root.handlers[:] = [handler]
+    root.setLevel(logging.WARNING if quiet else logging.INFO)
+    root.propagate = False
+    try:
+        return args.func(args)
+    except GraphValidationError as exc:
+        _print_errors(exc)
+        return 2
+    except NodeError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except FlowgraphError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except FileNotFoundError as exc:
+        print(f"error: {exc.filename}: no such file", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

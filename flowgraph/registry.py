@@ -1,0 +1,200 @@
+"""The registry of node types: one place that maps type names to :class:`NodeType`.
+
+Node types come from modules, and a module is a plugin:
+
+* the built-in ``nodes`` package: each submodule ``nodes/<prefix>.py`` holds the
+  types named ``<prefix>.*``; it is imported only when one of its types is first
+  asked for, so ``flowgraph run`` does not pay for libraries a graph never uses;
+* installed distributions that declare an entry point in the group
+  ``flowgraph.nodes`` whose value is a module (``mylib.nodes``);
+* files and folders given with ``--nodes PATH`` (every ``*.py`` in a folder).
+
+A module contributes every :class:`NodeType` bound at its top level (what
+``@node`` returns) and every :class:`Node` subclass defined in it that has a
+``type_name``.  Two modules defining the same type name is an error, not a
+silent override.  A plugin that fails to import raises :class:`RegistryError`
+naming the plugin and the original exception.
+"""
+from __future__ import annotations
+
+import difflib
+import importlib
+import importlib.util
+import pkgutil
+import sys
+from importlib import metadata
+from pathlib import Path
+from types import ModuleType
+from typing import Iterable
+
+from .errors import RegistryError
+from .node import Node, NodeType, node_type_from_class
+
+__all__ = ["Registry", "collect_node_types", "ENTRY_POINT_GROUP"]
+
+ENTRY_POINT_GROUP = "flowgraph.nodes"
+BUILTIN_PACKAGE = "nodes"
+
+
+def collect_node_types(module: ModuleType) -> list[NodeType]:
+    """Every node type a module defines at its top level."""
+    found: list[NodeType] = []
+    for value in list(vars(module).values()):
+        if isinstance(value, NodeType):
+            found.append(value)
+        elif (isinstance(value, type) and issubclass(value, Node) and value is not Node
+              and value.__module__ == module.__name__ and value.__dict__.get("type_name")):
+            try:
+                found.append(node_type_from_class(value))
+            except TypeError as exc:
+                raise RegistryError(f"{module.__name__}: {exc}") from None
+    return found
+
+
+class Registry:
+    """Node types by name, loaded lazily from the built-in package and plugins.
+
+    Examples
+    --------
+    >>> reg = Registry.default()
+    >>> reg.get("core.value").name
+    'core.value'
+    """
+
+    def __init__(self) -> None:
+        self._types: dict[str, NodeType] = {}
+        self._origin: dict[str, str] = {}
+        self._pending_builtins: dict[str, str] = {}  # prefix -> module name, not yet imported
+        self._pending_entry_points: list[metadata.EntryPoint] = []
+        self._loaded_modules: set[str] = set()
+
+    # -- construction -----------------------------------------------------------------------------
+    @classmethod
+    def default(cls, paths: Iterable[str | Path] = (), *, entry_points: bool = True) -> "Registry":
+        """The built-in nodes, installed plugins and the given plugin paths."""
+        reg = cls()
+        reg.add_builtin_package(BUILTIN_PACKAGE)
+        if entry_points:
+            reg._pending_entry_points = list(metadata.entry_points(group=ENTRY_POINT_GROUP))
+        for path in paths:
+            reg.load_path(path)
+        return reg
+
+    def add_builtin_package(self, package: str) -> None:
+        pkg = importlib.import_module(package)
+        for info in pkgutil.iter_modules(pkg.__path__):
+            if not info.name.startswith("_"):
+                self._pending_builtins[info.name] = f"{package}.{info.name}"
+
+    def add(self, node_type: NodeType, origin: str = "") -> None:
+        """Register one node type (origin names where it came from, for messages)."""
+        name = node_type.name
+        if name in self._types and self._types[name] is not node_type:
+            raise RegistryError(f"node type {name!r} is defined twice: in {self._origin[name]} and in {origin}")
+        self._types[name] = node_type
+        self._origin[name] = origin or node_type.module
+
+    def add_module(self, module: ModuleType, origin: str | None = None) -> list[NodeType]:
+        types = collect_node_types(module)
+        for nt in types:
+            self.add(nt, origin or module.__name__)
+        self._loaded_modules.add(module.__name__)
+        return types
+
+    def load_module(self, name: str, origin: str | None = None) -> list[NodeType]:
+        if name in self._loaded_modules:
+            return []
+        try:
+            module = importlib.import_module(name)
+        except Exception as exc:  # a plugin's own failure: name it, keep the cause
+            raise RegistryError(f"could not load node plugin {origin or name}: {type(exc).__name__}: {exc}") from exc
+        return self.add_module(module, origin or name)
+
+    def load_path(self, path: str | Path) -> list[NodeType]:
+        """Load node types from a ``.py`` file or from every ``.py`` file in a folder."""
+        p = Path(path)
+        if p.is_dir():
+            files = sorted(f for f in p.glob("*.py") if not f.name.startswith("_"))
+            if not files:
+                raise RegistryError(f"--nodes {path}: the folder has no .py files")
+        elif p.is_file() and p.suffix == ".py":
+            files = [p]
+        else:
+            raise RegistryError(f"--nodes {path}: not a .py file or a folder")
+        loaded: list[NodeType] = []
+        for f in files:
+            modname = "flowgraph_user_nodes." + "_".join(f.resolve().with_suffix("").parts[-3:]).replace("-", "_").replace(".", "_")
+            if modname in sys.modules and modname in self._loaded_modules:
+                continue
+            spec = importlib.util.spec_from_file_location(modname, f)
+            if spec is None or spec.loader is None:
+                raise RegistryError(f"cannot import node plugin {f}")
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[modname] = module
+            try:
+                spec.loader.exec_module(module)
+            except Exception as exc:
+                del sys.modules[modname]
+                raise RegistryError(f"could not load node plugin {f}: {type(exc).__name__}: {exc}") from exc
+            loaded += self.add_module(module, str(f))
+        return loaded
+
+    # -- lookup -----------------------------------------------------------------------------------
+    def _load_prefix(self, prefix: str) -> None:
+        modname = self._pending_builtins.pop(prefix, None)
+        if modname:
+            self.load_module(modname)
+
+    def load_all(self) -> None:
+        """Import every built-in module and installed plugin (for listings and suggestions)."""
+        for prefix in list(self._pending_builtins):
+            self._load_prefix(prefix)
+        while self._pending_entry_points:
+            ep = self._pending_entry_points.pop(0)
+            self.load_module(ep.value, origin=f"entry point {ep.name} ({ep.value})")
+
+    def find(self, name: str) -> NodeType | None:
+        """The node type called ``name``, or None."""
+        nt = self._types.get(name)
+        if nt is None:
+            self._load_prefix(name.split(".", 1)[0])
+            nt = self._types.get(name)
+        if nt is None and self._pending_entry_points:
+            self.load_all()
+            nt = self._types.get(name)
+        return nt
+
+    def get(self, name: str) -> NodeType:
+        """The node type called ``name``.
+
+        Raises
+        ------
+        RegistryError
+            If there is none; the message suggests the closest names.
+        """
+        nt = self.find(name)
+        if nt is None:
+            raise RegistryError(f"unknown node type {name!r}{self.suggest(name)}")
+        return nt
+
+    def suggest(self, name: str) -> str:
+        """A ``" (did you mean ...?)"`` hint for a misspelt type name, or ``""``."""
+        self.load_all()
+        close = difflib.get_close_matches(name, list(self._types), n=3, cutoff=0.8)
+        if not close:
+            short = name.rsplit(".", 1)[-1]
+            close = [t for t in self._types if t.rsplit(".", 1)[-1] == short][:3]
+        return f" (did you mean {', '.join(repr(c) for c in close)}?)" if close else ""
+
+    def names(self) -> list[str]:
+        self.load_all()
+        return sorted(self._types)
+
+    def __iter__(self):
+        return iter(self.names())
+
+    def __contains__(self, name: object) -> bool:
+        return isinstance(name, str) and self.find(name) is not None
+
+    def origin(self, name: str) -> str:
+        return self._origin.get(name, "")

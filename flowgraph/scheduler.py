@@ -1,0 +1,570 @@
+"""The reactive scheduler: expire, then solve in topological order.
+
+It follows Grasshopper's two phases.  Setting an input, or a tick of a
+time-driven node, *expires* a node; :meth:`Scheduler.solve` then runs the
+expired nodes in topological order, each exactly once.  A node whose new
+outputs equal its old ones (cheap equality: scalars by value, numpy arrays by
+value) does not expire its consumers, so a change stops spreading as soon as
+it stops mattering.
+
+State lives in one object, documented field by field in :class:`Scheduler`.
+The layout is chosen for the hot path:
+
+* every value is a *slot* in one flat list ``values``: each output port has a
+  slot, each unwired input a constant slot, each delayed wire a slot of its own;
+  an input reads exactly one slot, so a node's inputs are a tuple of integers;
+* "expired" is a ``bytearray`` indexed by topological position; solving scans
+  it from the lowest expired position upward, so order costs nothing at solve
+  time and no heap or recursion is needed (a 100,000-node chain is fine);
+* each node has a *runner*, a closure made once per graph change that reads its
+  input slots, calls ``compute``, compares and stores its outputs and expires
+  their consumers; one- and two-input single-output nodes get hand-specialised
+  runners because they dominate graphs and benchmarks.
+
+Errors stay on the node that raised them: its outputs become ``MISSING``,
+consumers that would read a ``MISSING`` value are *skipped* (and say which
+upstream node failed), the rest of the graph still runs, and the failed node
+is expired again at the next tick so it retries.  Status bookkeeping never
+touches the hot path: a node whose status must change on its next run has its
+runner temporarily wrapped.
+
+Delayed wires (``delay: k``) carry the value their source had ``k`` ticks ago;
+they are updated at the start of each tick (:meth:`Scheduler.begin_tick`) and
+are the only legal way to close a cycle.
+"""
+from __future__ import annotations
+
+import traceback
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from .errors import NodeError
+from .node import Input, _pending_warnings
+from .spec import ResolvedNode, Wire
+
+__all__ = ["MISSING", "NodeStatus", "Scheduler", "values_equal"]
+
+
+class _Missing:
+    """The value of an output whose node failed or was skipped."""
+
+    __slots__ = ()
+
+    def __repr__(self) -> str:
+        return "MISSING"
+
+    def __bool__(self) -> bool:
+        return False
+
+
+MISSING: Any = _Missing()
+
+
+class UpstreamMissing(Exception):
+    """Raised by a runner when one of its inputs is MISSING."""
+
+
+def values_equal(a: Any, b: Any) -> bool:
+    """Cheap value equality for change detection; unknown objects compare by identity or ``==``."""
+    if a is b:
+        return True
+    ta = type(a)
+    if ta is not type(b):
+        return False
+    if ta is float or ta is int or ta is str or ta is bool:
+        return a == b
+    if ta is np.ndarray:
+        return a.shape == b.shape and a.dtype == b.dtype and bool(np.array_equal(a, b, equal_nan=a.dtype.kind in "fc"))
+    if ta is list or ta is tuple:
+        return len(a) == len(b) and all(values_equal(x, y) for x, y in zip(a, b))
+    if ta is dict:
+        return a.keys() == b.keys() and all(values_equal(a[k], b[k]) for k in a)
+    try:
+        result = a == b
+    except Exception:
+        return False
+    return result is True or (isinstance(result, (bool, np.bool_)) and bool(result))
+
+
+@dataclass
+class NodeStatus:
+    """What a node last did: ``pending`` (never ran), ``ok``, ``error`` or ``skipped``."""
+
+    state: str = "pending"
+    message: str = ""
+    warnings: list[str] = field(default_factory=list)
+    traceback: str = ""
+
+    def as_dict(self) -> dict[str, Any]:
+        d: dict[str, Any] = {"state": self.state}
+        if self.message:
+            d["message"] = self.message
+        if self.warnings:
+            d["warnings"] = list(self.warnings)
+        return d
+
+
+@dataclass
+class _Delay:
+    source: int            # slot of the source output
+    target: int            # slot read by the consumer
+    consumer: int          # topological position of the consumer
+    delay: int
+    initial: Any
+    history: deque
+
+
+_PASS, _CHECK_LIST, _WRAP_LIST = 0, 1, 2
+
+
+def _input_mode(inp: Input, source_type: Any | None) -> int:
+    """How a runner must treat values arriving at this input."""
+    declared = inp.port_type
+    if declared.is_list:
+        return _PASS if source_type is not None and source_type.is_list else _WRAP_LIST
+    if inp.access == "list":
+        return _PASS
+    if declared.kind == "any" or source_type is None or source_type.kind == "any" or source_type.is_list:
+        return _CHECK_LIST
+    return _PASS
+
+
+class Scheduler:
+    """Runs one resolved graph.
+
+    Fields (all private to the engine; :class:`flowgraph.Graph` is the public face):
+
+    ``nodes``        resolved nodes in topological order; position = index here
+    ``position``     node id -> position
+    ``instances``    the object whose ``compute`` runs, per position
+    ``values``       every slot's current value (see module docstring)
+    ``out_slot``     per position: output port -> slot
+    ``in_slot``      per position: input port -> slot it reads
+    ``const_slot``   (node id, input port) -> slot, for unwired inputs (``set`` writes here)
+    ``consumers``    per slot: positions of the nodes that read it
+    ``delays``       delayed wires, updated at the start of each tick
+    ``expired``      bytearray over positions: 1 = must run in the next solve
+    ``low``          lowest position that may be expired (where solve starts scanning)
+    ``runners``      per position: the closure that runs the node
+    ``status``       per position: :class:`NodeStatus`
+    ``time_driven``  positions of nodes with ``tick(dt)``
+    ``failed``       positions that failed in this tick (retried at the next)
+    ``ticks``        ticks begun so far
+    """
+
+    def __init__(self, nodes: Sequence[ResolvedNode], instances: Sequence[Any]):
+        self.nodes = list(nodes)
+        n = len(self.nodes)
+        self.position = {rn.id: i for i, rn in enumerate(self.nodes)}
+        self.instances = list(instances)
+        self.values: list[Any] = []
+        self.out_slot: list[dict[str, int]] = []
+        self.in_slot: list[dict[str, int]] = []
+        self.const_slot: dict[tuple[str, str], int] = {}
+        self.delays: list[_Delay] = []
+        self.expired = bytearray(n)
+        self.low = n
+        self.status = [NodeStatus() for _ in range(n)]
+        self.failed: set[int] = set()
+        self.ticks = 0
+        self.last_run_count = 0
+        self.time_driven = [i for i, rn in enumerate(self.nodes) if rn.type.time_driven]
+        consumers: list[list[int]] = []
+
+        def new_slot(value: Any = MISSING) -> int:
+            self.values.append(value)
+            consumers.append([])
+            return len(self.values) - 1
+
+        for rn in self.nodes:
+            self.out_slot.append({port: new_slot() for port in rn.outputs})
+        modes: list[list[int]] = []
+        for i, rn in enumerate(self.nodes):
+            slots: dict[str, int] = {}
+            node_modes: list[int] = []
+            for port, inp in rn.inputs.items():
+                w = rn.wires.get(port)
+                if w is None:
+                    s = new_slot(rn.constants.get(port))
+                    self.const_slot[(rn.id, port)] = s
+                    declared = inp.port_type
+                    node_modes.append(_input_mode(inp, None if declared.kind == "any" else declared))
+                else:
+                    src = self.nodes[self.position[w.node]]
+                    source = self.out_slot[self.position[w.node]][w.port]
+                    if w.delay:
+                        s = new_slot(w.initial)
+                        self.delays.append(_Delay(source, s, i, w.delay, w.initial, deque(maxlen=w.delay)))
+                    else:
+                        s = source
+                    node_modes.append(_input_mode(inp, src.outputs[w.port].port_type))
+                slots[port] = s
+                consumers[s].append(i)
+            self.in_slot.append(slots)
+            modes.append(node_modes)
+        self.consumers: list[tuple[int, ...]] = [tuple(sorted(set(c))) for c in consumers]
+        self._modes = modes
+        self.runners: list[Callable[[], None]] = [self._make_runner(i) for i in range(n)]
+        self._plain_runners = list(self.runners)
+        # One-input, one-output nodes are run inline by solve() (no runner frame); None = use runners[i].
+        self._inline_plain: list[tuple | None] = [self._make_inline(i) for i in range(n)]
+        self.inline: list[tuple | None] = list(self._inline_plain)
+        for i in range(n):
+            self._watch(i)
+        self.expire_all()
+
+    # -- runners ----------------------------------------------------------------------------------
+    def _make_runner(self, i: int) -> Callable[[], None]:
+        rn = self.nodes[i]
+        inst = self.instances[i]
+        call = inst.compute
+        values, expired, consumers = self.values, self.expired, self.consumers
+        ins = tuple(self.in_slot[i].values())
+        modes = tuple(self._modes[i])
+        outs = tuple(self.out_slot[i].values())
+        out_names = tuple(self.out_slot[i])
+        single = len(outs) == 1
+        missing = MISSING
+        same = values_equal
+
+        if single and len(ins) <= 2 and _WRAP_LIST not in modes:
+            o = outs[0]
+            oc = consumers[o]
+            match = _matcher(call, modes, None)
+            if len(ins) == 1:
+                s0, = ins
+                chk0 = modes[0] == _CHECK_LIST
+
+                def run1() -> None:
+                    x = values[s0]
+                    if x is missing:
+                        raise UpstreamMissing
+                    out = match((x,)) if chk0 and type(x) is list else call(x)
+                    old = values[o]
+                    t = type(out)
+                    if t is float or t is int:
+                        if type(old) is t and out == old:
+                            return
+                    elif out is old or same(out, old):
+                        return
+                    values[o] = out
+                    for j in oc:
+                        expired[j] = 1
+                return run1
+            if len(ins) == 2:
+                s0, s1 = ins
+                chk = _CHECK_LIST in modes
+
+                def run2() -> None:
+                    x = values[s0]
+                    y = values[s1]
+                    if x is missing or y is missing:
+                        raise UpstreamMissing
+                    if chk and (type(x) is list or type(y) is list):
+                        out = match((x, y))
+                    else:
+                        out = call(x, y)
+                    old = values[o]
+                    t = type(out)
+                    if t is float or t is int:
+                        if type(old) is t and out == old:
+                            return
+                    elif out is old or same(out, old):
+                        return
+                    values[o] = out
+                    for j in oc:
+                        expired[j] = 1
+                return run2
+
+        # general runner: any arity, any number of outputs
+        match = _matcher(call, modes, None if single else out_names)
+        any_check = _CHECK_LIST in modes
+        wraps = tuple(k for k, m in enumerate(modes) if m == _WRAP_LIST)
+        node_id = rn.id
+
+        def run() -> None:
+            args = [values[s] for s in ins]
+            for a in args:
+                if a is missing:
+                    raise UpstreamMissing
+            for k in wraps:
+                if type(args[k]) is not list:
+                    args[k] = [args[k]]
+            if any_check and any(m == _CHECK_LIST and type(a) is list for m, a in zip(modes, args)):
+                out = match(tuple(args))
+            else:
+                out = call(*args)
+            if single:
+                results: Sequence[Any] = (out,)
+            else:
+                results = _split(out, out_names, node_id)
+            for o, new in zip(outs, results):
+                old = values[o]
+                if new is old or same(new, old):
+                    continue
+                values[o] = new
+                for j in consumers[o]:
+                    expired[j] = 1
+        return run
+
+    def _make_inline(self, i: int) -> tuple | None:
+        ins, outs, modes = tuple(self.in_slot[i].values()), tuple(self.out_slot[i].values()), self._modes[i]
+        if len(ins) != 1 or len(outs) != 1 or modes[0] == _WRAP_LIST:
+            return None
+        call = self.instances[i].compute
+        oc = self.consumers[outs[0]]
+        # a lone consumer is stored as an int: expiring it then needs no loop
+        return (call, ins[0], outs[0], oc[0] if len(oc) == 1 else oc, modes[0] == _CHECK_LIST,
+                _matcher(call, modes, None))
+
+    # -- status bookkeeping off the hot path ----------------------------------------------------
+    def _watch(self, i: int) -> None:
+        """Wrap runner i so that its next run updates the node's status."""
+        plain = self._plain_runners[i]
+        status = self.status[i]
+        runners, inline, fast = self.runners, self.inline, self._inline_plain[i]
+
+        def watched() -> None:
+            plain()
+            status.state, status.message, status.traceback = "ok", "", ""
+            status.warnings = []
+            runners[i] = plain
+            inline[i] = fast
+        runners[i] = watched
+        inline[i] = None
+
+    def _fail(self, i: int, exc: BaseException) -> None:
+        st = self.status[i]
+        st.state = "error"
+        st.message = f"{type(exc).__name__}: {exc}"
+        st.traceback = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
+        st.warnings = []
+        self.failed.add(i)
+        self._clear_outputs(i)
+        self._watch(i)
+
+    def _skip(self, i: int) -> None:
+        st = self.status[i]
+        culprits = []
+        for port, s in self.in_slot[i].items():
+            if self.values[s] is MISSING:
+                culprits.append(self._producer_of(s) or port)
+        st.state = "skipped"
+        st.message = "upstream " + ", ".join(sorted(set(culprits))) + " has no value (failed or skipped)"
+        st.warnings = []
+        self._clear_outputs(i)
+        self._watch(i)
+
+    def _producer_of(self, slot: int) -> str | None:
+        for j, outs in enumerate(self.out_slot):
+            for port, s in outs.items():
+                if s == slot:
+                    return f"{self.nodes[j].id}.{port}"
+        for d in self.delays:
+            if d.target == slot:
+                return self._producer_of(d.source)
+        return None
+
+    def _clear_outputs(self, i: int) -> None:
+        for s in self.out_slot[i].values():
+            if self.values[s] is not MISSING:
+                self.values[s] = MISSING
+                for j in self.consumers[s]:
+                    self.expired[j] = 1
+
+    def _take_warnings(self, i: int) -> None:
+        pending = _pending_warnings
+        self.status[i].warnings = list(pending)
+        pending.clear()
+        self._watch(i)
+
+    # -- the two phases -----------------------------------------------------------------------
+    def expire(self, i: int) -> None:
+        self.expired[i] = 1
+        if i < self.low:
+            self.low = i
+
+    def expire_all(self) -> None:
+        n = len(self.nodes)
+        self.expired[:] = b"\x01" * n
+        self.low = 0
+
+    def solve(self) -> int:
+        """Run every expired node once, in topological order; return how many ran."""
+        expired, runners, inline, values = self.expired, self.runners, self.inline, self.values
+        pending = _pending_warnings
+        missing = MISSING
+        same = values_equal
+        n = len(expired)
+        i = expired.find(1, self.low) if self.low < n else -1
+        ran = 0
+        while i >= 0:
+            expired[i] = 0
+            ran += 1
+            fast = inline[i]
+            try:
+                if fast is None:
+                    runners[i]()
+                else:  # the runner of a one-input one-output node, inlined (see _make_runner)
+                    call, s0, o, oc, chk, match = fast
+                    x = values[s0]
+                    if x is missing:
+                        raise UpstreamMissing
+                    out = match((x,)) if chk and type(x) is list else call(x)
+                    old = values[o]
+                    t = type(out)
+                    if t is float or t is int:
+                        changed = type(old) is not t or out != old
+                    else:
+                        changed = out is not old and not same(out, old)
+                    if changed:
+                        values[o] = out
+                        if type(oc) is int:
+                            expired[oc] = 1
+                        else:
+                            for j in oc:
+                                expired[j] = 1
+            except UpstreamMissing:
+                self._skip(i)
+            except Exception as exc:  # the node's own failure stays on the node
+                pending.clear()
+                self._fail(i, exc)
+            if pending:
+                self._take_warnings(i)
+            i += 1
+            if i >= n:
+                break
+            if not expired[i]:
+                i = expired.find(1, i)
+        self.low = n
+        self.last_run_count = ran
+        return ran
+
+    def begin_tick(self, dt: float) -> None:
+        """Start a tick: shift delayed wires, retry failed nodes, tick time-driven nodes."""
+        if self.ticks > 0:
+            for d in self.delays:
+                d.history.append(self.values[d.source])
+                new = d.history[0] if len(d.history) == d.delay else d.initial
+                if not values_equal(new, self.values[d.target]):
+                    self.values[d.target] = new
+                    self.expire(d.consumer)
+        self.ticks += 1
+        for i in self.failed:
+            self.expire(i)
+        self.failed.clear()
+        pending = _pending_warnings
+        for i in self.time_driven:
+            try:
+                keep = self.instances[i].tick(dt)
+            except Exception as exc:
+                pending.clear()
+                self._fail(i, exc)
+                continue
+            if pending:
+                self._take_warnings(i)
+            if keep is not False:
+                self.expire(i)
+
+    # -- values in and out --------------------------------------------------------------------
+    def set_constant(self, node_id: str, port: str, value: Any) -> None:
+        slot = self.const_slot[(node_id, port)]
+        if not values_equal(value, self.values[slot]):
+            self.values[slot] = value
+            self.expire(self.position[node_id])
+
+    def output(self, node_id: str, port: str) -> Any:
+        try:
+            slot = self.out_slot[self.position[node_id]][port]
+        except KeyError:
+            raise NodeError(node_id, "no such node or output", port) from None
+        return self.values[slot]
+
+    def input_value(self, node_id: str, port: str) -> Any:
+        return self.values[self.in_slot[self.position[node_id]][port]]
+
+    def adopt(self, old: "Scheduler", keep: dict[str, str]) -> None:
+        """Take over output values, delay histories and status of kept nodes (``--watch``).
+
+        ``keep`` maps node ids of this scheduler to ids in ``old`` whose
+        instance was reused.  Kept nodes whose inputs read the same values as
+        before are not expired, so stateful nodes are not re-run needlessly.
+        """
+        for nid, oid in keep.items():
+            i, j = self.position[nid], old.position[oid]
+            for port, s in self.out_slot[i].items():
+                if port in old.out_slot[j]:
+                    self.values[s] = old.values[old.out_slot[j][port]]
+            # copy into the existing object: the runner wrappers hold a reference to it
+            vars(self.status[i]).update(vars(old.status[j]))
+        old_delays = {(old.nodes[d.consumer].id, _slot_port(old, d)): d for d in old.delays}
+        for d in self.delays:
+            od = old_delays.get((self.nodes[d.consumer].id, _slot_port(self, d)))
+            if od is not None and od.delay == d.delay:
+                d.history = deque(od.history, maxlen=d.delay)
+                self.values[d.target] = old.values[od.target]
+        self.ticks = old.ticks
+        self.expired[:] = bytes(len(self.nodes))
+        self.low = len(self.nodes)
+        for nid in self.position:
+            i = self.position[nid]
+            if nid not in keep:
+                self.expire(i)
+                continue
+            j = old.position[keep[nid]]
+            old_inputs = old.in_slot[j]
+            for port, s in self.in_slot[i].items():
+                if port not in old_inputs or not values_equal(self.values[s], old.values[old_inputs[port]]):
+                    self.expire(i)
+                    break
+            else:
+                if len(old_inputs) != len(self.in_slot[i]):
+                    self.expire(i)
+
+
+def _slot_port(sched: Scheduler, d: _Delay) -> str:
+    for port, s in sched.in_slot[d.consumer].items():
+        if s == d.target:
+            return port
+    return ""
+
+
+def _split(out: Any, names: tuple[str, ...], node_id: str) -> Sequence[Any]:
+    if isinstance(out, dict):
+        try:
+            return [out[n] for n in names]
+        except KeyError as exc:
+            raise NodeError(node_id, f"compute returned no value for output {exc.args[0]!r} "
+                                     f"(outputs: {', '.join(names)})") from None
+    if isinstance(out, (tuple, list)) and len(out) == len(names):
+        return out
+    raise NodeError(node_id, f"compute must return a dict or a {len(names)}-tuple for outputs "
+                             f"{', '.join(names)}, got {type(out).__name__}")
+
+
+def _matcher(call: Callable[..., Any], modes: Sequence[int], out_names: tuple[str, ...] | None
+             ) -> Callable[[tuple], Any]:
+    """Grasshopper's longest-list matching: run ``call`` once per element.
+
+    Inputs in ``_CHECK_LIST`` mode that hold a list are iterated; the shorter
+    lists repeat their last item; single values repeat.  An empty list means
+    no iterations and empty outputs.  Single-output nodes give a list; several
+    outputs give one list per output.
+    """
+    flags = tuple(m == _CHECK_LIST for m in modes)
+
+    def match(args: tuple) -> Any:
+        lists = [k for k, a in enumerate(args) if flags[k] and type(a) is list]
+        length = min(len(args[k]) for k in lists) and max(len(args[k]) for k in lists)
+        results = []
+        for e in range(length):
+            item = [a[min(e, len(a) - 1)] if k in lists else a for k, a in enumerate(args)]
+            results.append(call(*item))
+        if out_names is None:
+            return results
+        split = [_split(r, out_names, "") for r in results]
+        return {name: [r[k] for r in split] for k, name in enumerate(out_names)}
+    return match

@@ -1,0 +1,445 @@
+"""Graph files as plain data, and their validation.
+
+A graph is plain data (Dask's lesson): :class:`GraphSpec` holds node ids,
+types, params and wires, and can be printed, compared and written as a literal
+in a test.  The wires are held by the graph, not by node objects.
+
+Loading a file runs three passes, each collecting *all* its errors:
+
+1. YAML to plain data with a source map (:mod:`flowgraph.yamlsource`; safe
+   loading only, duplicate keys refused);
+2. the shipped JSON Schema (:mod:`flowgraph.schema`): shapes and field names;
+3. semantic checks against the node registry (:func:`resolve`): node types,
+   params and their types, ports, wire targets and type compatibility,
+   required inputs, and cycles that do not pass through a delayed wire.
+
+Every error is a :class:`GraphError` with file, line, column and field; they
+are raised together as one :class:`GraphValidationError`.
+
+The result of :func:`resolve` is a list of :class:`ResolvedNode`: the spec of
+each node with its node type, its actual ports (which may depend on params,
+as for ``core.expression``), coerced params and constants, in a deterministic
+topological order.  The scheduler is built from that and nothing else.
+"""
+from __future__ import annotations
+
+import difflib
+import heapq
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+from ._util import gc_paused
+from .errors import FlowgraphError, GraphError, GraphValidationError, Location, RegistryError
+from .node import Input, NodeType, Output, Param, REQUIRED
+from .registry import Registry
+from .schema import schema_errors
+from .yamlsource import SourceMap, parse_yaml
+
+__all__ = ["Wire", "NodeSpec", "RunSpec", "GraphSpec", "ResolvedNode", "parse_graph", "read_graph",
+           "resolve", "parse_wire", "FORMAT_VERSION"]
+
+FORMAT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Wire:
+    """A connection from output ``node.port``; ``delay`` ticks old, ``initial`` before that."""
+
+    node: str
+    port: str
+    delay: int = 0
+    initial: Any = None
+
+    def __str__(self) -> str:
+        return f"{self.node}.{self.port}" + (f" (delay {self.delay})" if self.delay else "")
+
+
+@dataclass
+class NodeSpec:
+    """One node of a graph file: its id, type, constant params and input wires."""
+
+    id: str
+    type: str
+    params: dict[str, Any] = field(default_factory=dict)
+    inputs: dict[str, Wire] = field(default_factory=dict)
+    doc: str = ""
+
+
+@dataclass
+class RunSpec:
+    """The file's defaults for ``flowgraph run``: tick count and rate (Hz)."""
+
+    ticks: int | None = None
+    rate: float | None = None
+
+
+@dataclass
+class GraphSpec:
+    """A whole graph file as plain data."""
+
+    nodes: dict[str, NodeSpec]
+    outputs: dict[str, Wire] = field(default_factory=dict)
+    name: str = ""
+    description: str = ""
+    run: RunSpec = field(default_factory=RunSpec)
+    path: str | None = None
+    source: SourceMap | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def filename(self) -> str:
+        return self.path or "<graph>"
+
+    @property
+    def base_dir(self) -> str:
+        return str(Path(self.path).resolve().parent) if self.path else os.getcwd()
+
+    def where(self, *path: Any, key: bool = False) -> Location:
+        if self.source is None:
+            return Location(self.filename, 0, 0)
+        return self.source.key(tuple(path)) if key else self.source.value(tuple(path))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The graph file's data (what ``read_graph`` would parse back)."""
+        def wire(w: Wire) -> Any:
+            if not w.delay:
+                return f"{w.node}.{w.port}"
+            return {"from": f"{w.node}.{w.port}", "delay": w.delay, "initial": w.initial}
+        nodes = {}
+        for n in self.nodes.values():
+            entry: dict[str, Any] = {"type": n.type}
+            if n.params:
+                entry["params"] = dict(n.params)
+            if n.inputs:
+                entry["in"] = {k: wire(w) for k, w in n.inputs.items()}
+            if n.doc:
+                entry["doc"] = n.doc
+            nodes[n.id] = entry
+        data: dict[str, Any] = {"flowgraph": FORMAT_VERSION}
+        if self.name:
+            data["name"] = self.name
+        if self.description:
+            data["description"] = self.description
+        data["nodes"] = nodes
+        if self.outputs:
+            data["outputs"] = {k: f"{w.node}.{w.port}" for k, w in self.outputs.items()}
+        if self.run.ticks is not None or self.run.rate is not None:
+            data["run"] = {"ticks": self.run.ticks, "rate": self.run.rate}
+        return data
+
+
+def parse_wire(text: str) -> tuple[str, str]:
+    """Split ``"node.port"``; raises ValueError on any other form."""
+    parts = text.split(".")
+    if len(parts) != 2 or not all(p.isidentifier() for p in parts):
+        raise ValueError(f"bad wire {text!r}: expected 'node.port'")
+    return parts[0], parts[1]
+
+
+def _wire_from_data(value: Any) -> Wire:
+    if isinstance(value, str):
+        return Wire(*parse_wire(value))
+    node, port = parse_wire(value["from"])
+    return Wire(node, port, int(value.get("delay", 0) or 0), value.get("initial"))
+
+
+def parse_graph(data: Any, source: SourceMap | None = None, path: str | None = None) -> GraphSpec:
+    """Plain data (a parsed graph file) to a :class:`GraphSpec`, after the schema check.
+
+    Raises
+    ------
+    GraphValidationError
+        With every schema violation found.
+    """
+    filename = path or "<graph>"
+    if source is None:
+        source = SourceMap(filename)
+    if data is None:
+        raise GraphValidationError([GraphError("the graph file is empty", Location(filename, 1, 1))])
+    errors = schema_errors(data, source)
+    if errors:
+        raise GraphValidationError(errors)
+    nodes = {}
+    for node_id, entry in (data.get("nodes") or {}).items():
+        nodes[node_id] = NodeSpec(
+            id=node_id, type=entry["type"], params=dict(entry.get("params") or {}),
+            inputs={port: _wire_from_data(w) for port, w in (entry.get("in") or {}).items()},
+            doc=entry.get("doc", "") or "")
+    outputs = {name: Wire(*parse_wire(w)) for name, w in (data.get("outputs") or {}).items()}
+    run = data.get("run") or {}
+    return GraphSpec(nodes=nodes, outputs=outputs, name=data.get("name", "") or "",
+                     description=data.get("description", "") or "",
+                     run=RunSpec(None if run.get("ticks") is None else int(run["ticks"]),
+                                 None if run.get("rate") is None else float(run["rate"])),
+                     path=path, source=source)
+
+
+def read_graph(source: str | os.PathLike[str], text: str | None = None) -> GraphSpec:
+    """Read a graph file (or YAML text, with ``source`` as its display name).
+
+    Raises
+    ------
+    GraphValidationError
+        For YAML or schema problems; semantic checks happen in :func:`resolve`.
+    FileNotFoundError
+        If the file does not exist.
+    """
+    path = os.fspath(source)
+    real_path: str | None = path
+    if text is None:
+        with open(path, encoding="utf-8") as fh:
+            text = fh.read()
+    elif path.startswith("<"):
+        real_path = None          # a display name such as "<text>", not a file
+    with gc_paused():
+        data, smap = parse_yaml(text, path)
+        return parse_graph(data, smap, real_path)
+
+
+# -- semantic checks ------------------------------------------------------------------------------
+@dataclass
+class ResolvedNode:
+    """A node ready for the scheduler: its type, actual ports and checked values."""
+
+    spec: NodeSpec
+    type: NodeType
+    inputs: dict[str, Input]
+    outputs: dict[str, Output]
+    params: dict[str, Any]        # the class node's Params, coerced, defaults filled
+    constants: dict[str, Any]     # constant values of unwired inputs, coerced, defaults filled
+    wires: dict[str, Wire]
+
+    @property
+    def id(self) -> str:
+        return self.spec.id
+
+    def identity(self) -> tuple:
+        """What must match for ``--watch`` to keep this node's state: type and params."""
+        return (self.spec.type, _freeze(self.params))
+
+
+def _freeze(value: Any) -> Any:
+    if isinstance(value, dict):
+        return tuple(sorted((k, _freeze(v)) for k, v in value.items()))
+    if isinstance(value, (list, tuple)):
+        return tuple(_freeze(v) for v in value)
+    if hasattr(value, "tobytes"):
+        return (type(value).__name__, getattr(value, "shape", None), value.tobytes())
+    try:
+        hash(value)
+    except TypeError:
+        return repr(value)
+    return value
+
+
+def _hint(name: str, options: Iterable[str]) -> str:
+    close = difflib.get_close_matches(name, list(options), n=1, cutoff=0.5)
+    return f"; did you mean {close[0]!r}?" if close else ""
+
+
+def _choices(options: Iterable[str]) -> str:
+    opts = sorted(options)
+    return ", ".join(opts) if opts else "none"
+
+
+def resolve(spec: GraphSpec, registry: Registry) -> list[ResolvedNode]:
+    """Check a spec against the registry; return its nodes in topological order.
+
+    The order is deterministic: Kahn's algorithm over the non-delayed wires,
+    ties broken by the order of the nodes in the file.
+
+    Raises
+    ------
+    GraphValidationError
+        With every problem found (unknown types, ports and params, wrong
+        types, missing inputs, dangling wires, cycles without a delay).
+    """
+    errors: list[GraphError] = []
+
+    def err(message: str, *path: Any, key: bool = False, fld: str | None = None) -> None:
+        errors.append(GraphError(message, spec.where(*path, key=key),
+                                 fld if fld is not None else ".".join(str(p) for p in path)))
+
+    resolved: dict[str, ResolvedNode] = {}
+    for nid, ns in spec.nodes.items():
+        try:
+            nt = registry.get(ns.type)
+        except RegistryError as exc:
+            err(str(exc), "nodes", nid, "type")
+            continue
+        params: dict[str, Any] = {}
+        bad_params = False
+        for pname, p in nt.params.items():
+            if pname in ns.params:
+                try:
+                    params[pname] = _check_param(p, ns.params[pname])
+                except ValueError as exc:
+                    err(f"node {nid!r} ({ns.type}): param {pname!r}: {exc}", "nodes", nid, "params", pname)
+                    bad_params = True
+            elif p.required:
+                err(f"node {nid!r} ({ns.type}): missing required param {pname!r}", "nodes", nid,
+                    fld=f"nodes.{nid}.params")
+                bad_params = True
+            else:
+                params[pname] = p.default
+        if bad_params:
+            continue
+        try:
+            inputs, outputs = nt.ports(params)
+        except FlowgraphError as exc:
+            bad = next((k for k in nt.params if k in ns.params), None)
+            path = ("nodes", nid, "params", bad) if bad else ("nodes", nid)
+            err(f"node {nid!r} ({ns.type}): {exc}", *path)
+            continue
+        constants: dict[str, Any] = {}
+        for key, value in ns.params.items():
+            if key in nt.params:
+                continue
+            if key not in inputs:
+                known = list(nt.params) + list(inputs)
+                err(f"node {nid!r} ({ns.type}) has no param or input {key!r} "
+                    f"(expected one of: {_choices(known)}){_hint(key, known)}",
+                    "nodes", nid, "params", key, key=True)
+                continue
+            if key in ns.inputs:
+                err(f"node {nid!r}: input {key!r} is both given a value in params and wired in 'in'",
+                    "nodes", nid, "params", key, key=True)
+                continue
+            try:
+                constants[key] = inputs[key].port_type.coerce(value)
+            except ValueError as exc:
+                err(f"node {nid!r} ({ns.type}): input {key!r}: {exc}", "nodes", nid, "params", key)
+        for port in ns.inputs:
+            if port not in inputs:
+                err(f"node {nid!r} ({ns.type}) has no input {port!r} (expected one of: "
+                    f"{_choices(inputs)}){_hint(port, inputs)}", "nodes", nid, "in", port, key=True)
+        for port, inp in inputs.items():
+            if port in ns.inputs or port in constants or port in ns.params:
+                continue
+            if inp.required:
+                err(f"node {nid!r} ({ns.type}): missing required input {port!r} ({inp.port_type}); "
+                    f"wire it in 'in' or give a value in 'params'", "nodes", nid, fld=f"nodes.{nid}.in.{port}")
+            else:
+                constants[port] = inp.default
+        resolved[nid] = ResolvedNode(ns, nt, inputs, outputs, params, constants,
+                                     {k: w for k, w in ns.inputs.items() if k in inputs})
+
+    # wires: targets exist, types fit, delayed initial values fit
+    for nid, rn in resolved.items():
+        for port, w in list(rn.wires.items()):
+            path = ("nodes", nid, "in", port)
+            src = resolved.get(w.node)
+            if src is None:
+                if w.node in spec.nodes:
+                    del rn.wires[port]   # that node has its own error already
+                    continue
+                err(f"node {nid!r} input {port!r}: wire from unknown node {w.node!r}"
+                    f"{_hint(w.node, spec.nodes)}", *path)
+                del rn.wires[port]
+                continue
+            if w.port not in src.outputs:
+                err(f"node {nid!r} input {port!r}: node {w.node!r} ({src.spec.type}) has no output "
+                    f"{w.port!r} (it has: {_choices(src.outputs)}){_hint(w.port, src.outputs)}", *path)
+                del rn.wires[port]
+                continue
+            want, got = rn.inputs[port].port_type, src.outputs[w.port].port_type
+            if not want.accepts(got):
+                err(f"node {nid!r} input {port!r} expects {want}, but {w.node}.{w.port} gives {got}", *path)
+            if w.delay and w.initial is not None:
+                try:
+                    rn.wires[port] = Wire(w.node, w.port, w.delay, want.coerce(w.initial))
+                except ValueError as exc:
+                    err(f"node {nid!r} input {port!r}: initial value: {exc}", *path, "initial")
+
+    for name, w in spec.outputs.items():
+        src = resolved.get(w.node)
+        if src is None:
+            if w.node not in spec.nodes:
+                err(f"output {name!r}: unknown node {w.node!r}{_hint(w.node, spec.nodes)}", "outputs", name)
+        elif w.port not in src.outputs:
+            err(f"output {name!r}: node {w.node!r} ({src.spec.type}) has no output {w.port!r} "
+                f"(it has: {_choices(src.outputs)}){_hint(w.port, src.outputs)}", "outputs", name)
+
+    order = _topological_order(spec, resolved, errors)
+    if errors:
+        raise GraphValidationError(sorted(errors, key=lambda e: (e.location.line, e.location.col)))
+    return [resolved[n] for n in order]
+
+
+def _check_param(p: Param, value: Any) -> Any:
+    value = p.port_type.coerce(value)
+    if p.choices is not None and value not in p.choices:
+        raise ValueError(f"expected one of {', '.join(repr(c) for c in p.choices)}, got {value!r}")
+    return value
+
+
+def _topological_order(spec: GraphSpec, resolved: Mapping[str, ResolvedNode],
+                       errors: list[GraphError]) -> list[str]:
+    """Kahn's algorithm over undelayed wires (iterative: no recursion on long chains)."""
+    position = {nid: i for i, nid in enumerate(resolved)}
+    ids = list(resolved)
+    indegree = [0] * len(ids)
+    consumers: list[list[int]] = [[] for _ in ids]
+    for nid, rn in resolved.items():
+        seen = set()
+        for w in rn.wires.values():
+            if w.delay == 0 and w.node in position and w.node not in seen:
+                seen.add(w.node)
+                consumers[position[w.node]].append(position[nid])
+                indegree[position[nid]] += 1
+    ready = [i for i, d in enumerate(indegree) if d == 0]
+    heapq.heapify(ready)
+    order: list[int] = []
+    while ready:
+        i = heapq.heappop(ready)
+        order.append(i)
+        for j in consumers[i]:
+            indegree[j] -= 1
+            if indegree[j] == 0:
+                heapq.heappush(ready, j)
+    if len(order) < len(ids):
+        left = {ids[i] for i, d in enumerate(indegree) if d > 0}
+        for cycle in _cycles(left, resolved):
+            text = " -> ".join(f"{a}.{p}" for a, p in cycle) + f" -> {cycle[0][0]}"
+            first = cycle[0][0]
+            errors.append(GraphError(
+                f"cycle without a delay: {text}; a cycle is only legal through a wire with delay >= 1, "
+                f"e.g. {{from: {cycle[-1][0]}.{cycle[-1][1]}, delay: 1, initial: 0}}",
+                spec.where("nodes", first), f"nodes.{first}"))
+    return [ids[i] for i in order]
+
+
+def _cycles(left: set[str], resolved: Mapping[str, ResolvedNode]) -> list[list[tuple[str, str]]]:
+    """One named cycle per strongly knotted group of the nodes Kahn could not order."""
+    found: list[list[tuple[str, str]]] = []
+    done: set[str] = set()
+    for start in sorted(left, key=list(resolved).index):
+        if start in done:
+            continue
+        # Walk backwards along undelayed wires inside `left` until a node repeats.
+        path: list[str] = []
+        via: dict[str, str] = {}
+        index: dict[str, int] = {}
+        cur = start
+        while cur not in index:
+            index[cur] = len(path)
+            path.append(cur)
+            nxt = None
+            for w in resolved[cur].wires.values():
+                if w.delay == 0 and w.node in left:
+                    nxt, via[cur] = w.node, w.port
+                    break
+            if nxt is None:  # pragma: no cover - every node left by Kahn has a predecessor there
+                break
+            cur = nxt
+        else:
+            loop = path[index[cur]:]
+            done.update(loop)
+            done.update(path)
+            # path follows consumers -> producers; print producers first
+            loop = list(reversed(loop))
+            found.append([(n, via[loop[(i + 1) % len(loop)]]) for i, n in enumerate(loop)])
+            continue
+        done.update(path)
+    return found
