@@ -413,3 +413,107 @@ def test_const_and_json_equality():
     assert [e.field for e in schema_errors(bad, SourceMap(), schema=schema)] == ["v", "l"]
     validator = jsonschema.Draft202012Validator(schema)
     assert validator.is_valid(ok) and not validator.is_valid(bad)
+
+
+# --------------------------------------------------------------------------- #
+# The compiled checker: large documents, recursion, caching, dispatch
+# --------------------------------------------------------------------------- #
+
+
+def _big_graph(n: int, broken: frozenset[int] = frozenset()) -> str:
+    """A chain of ``n`` expression nodes, with a delayed feedback wire on every 7th;
+    the nodes in ``broken`` get a bad wire, a bad type or an unknown field in turn."""
+    lines = ["flowgraph: 1", "name: big", "nodes:",
+             "  head: {type: core.value, params: {value: 0.0}}"]
+    prev = "head.value"
+    for i in range(n):
+        wires = f"x: {prev}"
+        if i % 7 == 0:
+            wires += f", s: {{from: n{i}.result, delay: 1, initial: 0}}"
+        node = f"type: core.expression, params: {{expr: 'x + 1'}}, in: {{{wires}}}"
+        if i in broken:
+            node = [f"type: core.expression, in: {{x: {prev}-bad}}", "type: expression",
+                    f"type: core.expression, in: {{x: {{from: {prev}, dealy: 1}}}}",
+                    node + ", parms: {}"][i % 4]
+        lines.append(f"  n{i}: {{{node}}}")
+        prev = f"n{i}.result"
+    lines += ["outputs: {last: " + prev + "}", "run: {ticks: 10, rate: null}"]
+    return "\n".join(lines) + "\n"
+
+
+def test_large_valid_document_agrees_with_jsonschema():
+    data, source = parse_yaml(_big_graph(1000), "big.yaml")
+    assert VALIDATOR.is_valid(data)
+    assert schema_errors(data, source) == []
+
+
+def test_large_invalid_document_reports_each_error():
+    broken = frozenset(range(5, 1000, 83))
+    data, source = parse_yaml(_big_graph(1000, broken), "big.yaml")
+    assert not VALIDATOR.is_valid(data)
+    errors = schema_errors(data, source)
+    fields = [f"nodes.n{i}." + ["in.x", "type", "in.x.dealy", "parms"][i % 4]
+              for i in sorted(broken)]
+    assert [e.field for e in errors] == fields
+    for error in errors:
+        node = int(error.field.split(".")[1][1:])
+        assert error.location.line == 5 + node  # on the node's own line
+
+
+def test_recursive_schema():
+    schema = {
+        "$defs": {"tree": {"type": "object", "x-name": "tree '{path}'",
+                           "additionalProperties": False,
+                           "properties": {"value": {"type": "integer"},
+                                          "children": {"type": "array",
+                                                       "description": "subtrees"},
+                                          "left": {"$ref": "#/$defs/tree"},
+                                          "right": {"$ref": "#/$defs/tree"}}}},
+        "$ref": "#/$defs/tree",
+    }
+    ok = {"value": 1, "left": {"value": 2, "right": {"value": 3}}}
+    bad = {"value": 1, "left": {"value": 2, "right": {"value": "3", "up": {}}}}
+    assert schema_errors(ok, SourceMap(), schema=schema) == []
+    assert [(e.field, e.message) for e in schema_errors(bad, SourceMap(), schema=schema)] == [
+        ("left.right.value", "'value' must be an integer, got '3'"),
+        ("left.right.up", "unknown field 'up' in tree 'left.right' "
+                          "(expected one of: value, children, left, right)"),
+    ]
+    validator = jsonschema.Draft202012Validator(schema)
+    assert validator.is_valid(ok) and not validator.is_valid(bad)
+
+
+def test_a_schema_edited_in_place_is_compiled_and_audited_again():
+    schema: dict[str, Any] = {"type": "object", "properties": {"n": {"type": "integer"}}}
+    assert schema_errors({"n": 1}, SourceMap(), schema=schema) == []
+    schema["properties"]["n"]["type"] = "string"
+    assert [e.message for e in schema_errors({"n": 1}, SourceMap(), schema=schema)] == [
+        "'n' must be a string, got 1"]
+    schema["properties"]["n"]["maxLength"] = 3
+    with pytest.raises(ValueError, match="maxLength"):
+        schema_errors({"n": "x"}, SourceMap(), schema=schema)
+
+
+def test_alternatives_with_subclasses_and_integral_floats():
+    class Text(str):
+        pass
+
+    class Mapping(dict):
+        pass
+
+    data = {"flowgraph": 1, "nodes": Mapping(
+        a={"type": "core.value"},
+        b=Mapping(type=Text("x.y"), **{"in": Mapping(x=Text("a.value"),
+                                                     y=Mapping({"from": Text("a.value")}),
+                                                     z=Text("a-value"))}))}
+    assert not VALIDATOR.is_valid(data)
+    assert [e.field for e in schema_errors(data, SourceMap())] == ["nodes.b.in.z"]
+    schema = {"oneOf": [{"type": "number"}, {"type": "integer"}]}
+    (error,) = schema_errors(3.0, SourceMap(), schema=schema)
+    assert "matches more than one of the allowed forms" in error.message
+    assert schema_errors(True, SourceMap(), schema=schema)[0].message == (
+        "the document must be a number or an integer, got true")
+    schema = {"anyOf": [{"type": "integer", "minimum": 5}, {"type": "string"}, False]}
+    assert schema_errors(7.0, SourceMap(), schema=schema) == []
+    assert [e.message for e in schema_errors(4.0, SourceMap(), schema=schema)] == [
+        "the document must be an integer >= 5, got 4.0"]
