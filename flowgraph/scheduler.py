@@ -19,7 +19,14 @@ The layout is chosen for the hot path:
 * each node has a *runner*, a closure made once per graph change that reads its
   input slots, calls ``compute``, compares and stores its outputs and expires
   their consumers; one- and two-input single-output nodes get hand-specialised
-  runners because they dominate graphs and benchmarks.
+  runners because they dominate graphs and benchmarks;
+* one-input one-output nodes are run inline by :meth:`Scheduler.solve` (no
+  runner call), and a *linear pipeline* of them, where each node is the only
+  reader of the one before and stands right after it in the order, runs as a
+  single loop that hands each new value straight on.  That halves the
+  per-node cost of the commonest shape; everything observable (order, status,
+  warnings, errors, the equality cut-off) is the same as the general path,
+  which any node with a pending status change takes.
 
 Errors stay on the node that raised them: its outputs become ``MISSING``,
 consumers that would read a ``MISSING`` value are *skipped* (and say which
@@ -311,14 +318,27 @@ class Scheduler:
         return run
 
     def _make_inline(self, i: int) -> tuple | None:
+        """The data solve() needs to run a one-input one-output node without a runner call.
+
+        The last field, ``chain``, is ``i + 1`` when that node reads this one's
+        output and nothing else does: solve() then hands the value straight on
+        (a linear pipeline runs as one loop), else -1.
+        """
         ins, outs, modes = tuple(self.in_slot[i].values()), tuple(self.out_slot[i].values()), self._modes[i]
         if len(ins) != 1 or len(outs) != 1 or modes[0] == _WRAP_LIST:
             return None
         call = self.instances[i].compute
         oc = self.consumers[outs[0]]
+        chain = -1
+        j = i + 1
+        if oc == (j,) and j < len(self.nodes):
+            nxt_in = tuple(self.in_slot[j].values())
+            if (nxt_in == (outs[0],) and len(self.out_slot[j]) == 1
+                    and self._modes[j][0] != _WRAP_LIST):
+                chain = j
         # a lone consumer is stored as an int: expiring it then needs no loop
         return (call, ins[0], outs[0], oc[0] if len(oc) == 1 else oc, modes[0] == _CHECK_LIST,
-                _matcher(call, modes, None))
+                _matcher(call, modes, None), chain)
 
     # -- status bookkeeping off the hot path ----------------------------------------------------
     def _watch(self, i: int) -> None:
@@ -408,25 +428,35 @@ class Scheduler:
             try:
                 if fast is None:
                     runners[i]()
-                else:  # the runner of a one-input one-output node, inlined (see _make_runner)
-                    call, s0, o, oc, chk, match = fast
+                else:  # a one-input one-output node, run inline (see _make_runner's run1)
+                    call, s0, o, oc, chk, match, chain = fast
                     x = values[s0]
                     if x is missing:
                         raise UpstreamMissing
-                    out = match((x,)) if chk and type(x) is list else call(x)
-                    old = values[o]
-                    t = type(out)
-                    if t is float or t is int:
-                        changed = type(old) is not t or out != old
-                    else:
-                        changed = out is not old and not same(out, old)
-                    if changed:
+                    while True:
+                        out = match((x,)) if chk and type(x) is list else call(x)
+                        old = values[o]
+                        t = type(out)
+                        if t is float or t is int:
+                            if type(old) is t and out == old:
+                                break
+                        elif out is old or same(out, old):
+                            break
                         values[o] = out
-                        if type(oc) is int:
-                            expired[oc] = 1
-                        else:
-                            for j in oc:
-                                expired[j] = 1
+                        if chain < 0 or pending or inline[chain] is None:
+                            # the general way: expire the consumers, the outer loop reaches them
+                            if type(oc) is int:
+                                expired[oc] = 1
+                            else:
+                                for j in oc:
+                                    expired[j] = 1
+                            break
+                        # a linear pipeline: hand the value straight to the next node
+                        i = chain
+                        expired[i] = 0
+                        ran += 1
+                        call, s0, o, oc, chk, match, chain = inline[i]
+                        x = out
             except UpstreamMissing:
                 self._skip(i)
             except Exception as exc:  # the node's own failure stays on the node

@@ -536,3 +536,35 @@ def test_compute_returning_the_wrong_shape_is_a_node_error():
     g.solve()
     assert g.status("p").state == "error"
     assert g.status("p").message == "NodeError: p: compute must return a dict or a 2-tuple for outputs a, b, got float"
+
+
+def test_linear_pipeline_keeps_per_node_status_warnings_and_errors():
+    # A chain of one-input nodes runs as one loop inside solve(); its nodes must
+    # still report warnings and errors individually and stop where values stop changing.
+    g = load("""
+        flowgraph: 1
+        nodes:
+          v: {type: core.value, params: {value: -3.0}}
+          e1: {type: core.expression, params: {expr: "x + 1"}, in: {x: v.value}}
+          w: {type: t.warns, in: {x: e1.result}}
+          f: {type: t.fail_if, params: {bad: 5.0}, in: {x: w.out}}
+          e2: {type: core.expression, params: {expr: "abs(x) * 0 + 7"}, in: {x: f.out}}
+          e3: {type: t.count, params: {tag: e3}, in: {x: e2.result}}
+    """)
+    g.solve()
+    assert g.status("w").warnings == ["negative input -2.0"]
+    assert g.get("e3.out") == 7.0 and CALLS == ["e3"]
+    g.set("v.value", 4.0)
+    g.solve()
+    assert g.status("w").warnings == [] and g.status("f").state == "error"
+    assert g.status("f").message == "ValueError: x is 5.0"
+    assert [g.status(k).state for k in ("e2", "e3")] == ["skipped", "skipped"]
+    g.set("v.value", 1.0)
+    CALLS.clear()
+    assert g.solve() == 6
+    assert all(g.status(k).state == "ok" for k in ("e1", "w", "f", "e2", "e3"))
+    assert g.get("e3.out") == 7.0
+    g.set("v.value", 2.0)
+    CALLS.clear()
+    assert g.solve() == 5            # e2's output stays 7: e3 does not run
+    assert CALLS == []
