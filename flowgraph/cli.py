@@ -63,7 +63,7 @@ def _parse_set(items: Sequence[str]) -> list[tuple[str, Any]]:
 
 def _show_value(value: Any) -> str:
     if isinstance(value, float):
-        return repr(value)
+        return repr(float(value))   # numpy float64 too: 2.5, not np.float64(2.5)
     data = to_jsonable(value)
     if isinstance(data, (dict, list)):
         text = json.dumps(data)
@@ -92,10 +92,15 @@ def _log_problems(graph: Graph, seen: dict[str, tuple]) -> None:
 
 def cmd_run(args: argparse.Namespace) -> int:
     registry = _registry(args)
+    settings = _parse_set(args.set or [])
     spec = read_graph(args.file)
     graph = Graph(spec, registry)
-    for target, value in _parse_set(args.set or []):
-        graph.set(target, value)
+    try:
+        for target, value in settings:
+            graph.set(target, value)
+    except BaseException:
+        graph.close()   # nodes may hold files or ports already
+        raise
     ticks = args.ticks if args.ticks is not None else spec.run.ticks
     if ticks is None:
         ticks = None if args.watch else 1
@@ -144,6 +149,26 @@ def cmd_run(args: argparse.Namespace) -> int:
     if not args.quiet and (stats.ticks > 1 or rate or stats.interrupted):
         print(("stopped: " if stats.interrupted else "") + stats.summary(), file=sys.stderr)
     return 1 if any(st.state == "error" for st in graph.problems.values()) else 0
+
+
+def _positive_rate(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of ticks per second, got {text!r}") from None
+    if not (value > 0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0 (Hz), got {text!r}")
+    return value
+
+
+def _tick_count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0 (0: until Ctrl-C), got {text!r}")
+    return value
 
 
 def _raise_interrupt(signum: int, frame: Any) -> None:
@@ -302,8 +327,8 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run a graph file and print its outputs")
     r.add_argument("file")
     r.add_argument("--set", action="append", metavar="ID.PORT=VALUE", help="set an input or param (repeatable)")
-    r.add_argument("--ticks", type=int, help="number of ticks (0: until Ctrl-C); default from the file, else 1")
-    r.add_argument("--rate", type=float, help="ticks per second; default from the file, else as fast as possible")
+    r.add_argument("--ticks", type=_tick_count, help="number of ticks (0: until Ctrl-C); default from the file, else 1")
+    r.add_argument("--rate", type=_positive_rate, help="ticks per second; default from the file, else as fast as possible")
     r.add_argument("--json", action="store_true", help="print outputs, node states and stats as JSON")
     r.add_argument("--watch", action="store_true", help="reload the file when it changes, keeping node state")
     r.add_argument("--trace", action="store_true", help="print the outputs after every tick")
@@ -346,6 +371,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(logging.Formatter("%(message)s"))
     root = logging.getLogger("flowgraph")
+    saved = root.handlers[:], root.level, root.propagate   # restored: main() may run in-process
     root.handlers[:] = [handler]
     root.setLevel(logging.WARNING if quiet else logging.INFO)
     root.propagate = False
@@ -363,6 +389,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     except FileNotFoundError as exc:
         print(f"error: {exc.filename}: no such file", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # the reader went away (`flowgraph run ... --watch | head`): stop quietly;
+        # stdout goes to devnull so the interpreter's final flush does not fail too
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except (OSError, ValueError):
+            pass
+        return 1
+    except OSError as exc:
+        print(f"error: {exc.filename or ''}{': ' if exc.filename else ''}{exc.strerror or exc}", file=sys.stderr)
+        return 2
+    finally:
+        root.handlers[:] = saved[0]
+        root.setLevel(saved[1])
+        root.propagate = saved[2]
 
 
 if __name__ == "__main__":  # pragma: no cover

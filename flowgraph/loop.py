@@ -30,10 +30,14 @@ class LoopStats:
     target_rate: float | None = None
     interrupted: bool = False
     tick_times: list[float] = field(default_factory=list, repr=False)
+    scheduled: float = 0.0   # with a rate: from the start to the end of the last tick's period
 
     @property
     def achieved_rate(self) -> float:
-        return self.ticks / self.elapsed if self.elapsed > 0 else 0.0
+        # No sleep follows the last tick, so N ticks at R Hz end after (N - 1) / R s plus one
+        # tick's work; counting the last period in full reports R, not about N / (N - 1) * R.
+        span = max(self.elapsed, self.scheduled)
+        return self.ticks / span if span > 0 else 0.0
 
     def as_dict(self) -> dict[str, Any]:
         return {"ticks": self.ticks, "elapsed_s": round(self.elapsed, 6),
@@ -79,10 +83,12 @@ def run_loop(graph: Any, ticks: int | None = 1, *, rate: float | None = None, dt
             stats.worst_tick = max(stats.worst_tick, took)
             k += 1
             stats.ticks = k
+            if period is not None:
+                deadline = anchor + (k - k_anchor) * period
+                stats.scheduled = deadline - start
             if should_stop is not None and should_stop():
                 break
             if period is not None:
-                deadline = anchor + (k - k_anchor) * period
                 now = clock()
                 if now > deadline:
                     stats.slow_ticks += 1

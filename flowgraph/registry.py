@@ -36,8 +36,8 @@ ENTRY_POINT_GROUP = "flowgraph.nodes"
 BUILTIN_PACKAGE = "nodes"
 
 
-def collect_node_types(module: ModuleType) -> list[NodeType]:
-    """Every node type a module defines at its top level."""
+def collect_node_types(module: ModuleType, origin: str | None = None) -> list[NodeType]:
+    """Every node type a module defines at its top level (``origin`` names it in errors)."""
     found: list[NodeType] = []
     for value in list(vars(module).values()):
         if isinstance(value, NodeType):
@@ -47,7 +47,7 @@ def collect_node_types(module: ModuleType) -> list[NodeType]:
             try:
                 found.append(node_type_from_class(value))
             except TypeError as exc:
-                raise RegistryError(f"{module.__name__}: {exc}") from None
+                raise RegistryError(f"{origin or module.__name__}: {exc}") from None
     return found
 
 
@@ -89,13 +89,16 @@ class Registry:
     def add(self, node_type: NodeType, origin: str = "") -> None:
         """Register one node type (origin names where it came from, for messages)."""
         name = node_type.name
+        # A built-in module of this prefix must be in first, or a plugin redefining one of its
+        # types would silently shadow it until something loads everything.
+        self._load_prefix(name.split(".", 1)[0])
         if name in self._types and self._types[name] is not node_type:
             raise RegistryError(f"node type {name!r} is defined twice: in {self._origin[name]} and in {origin}")
         self._types[name] = node_type
         self._origin[name] = origin or node_type.module
 
     def add_module(self, module: ModuleType, origin: str | None = None) -> list[NodeType]:
-        types = collect_node_types(module)
+        types = collect_node_types(module, origin)
         for nt in types:
             self.add(nt, origin or module.__name__)
         self._loaded_modules.add(module.__name__)

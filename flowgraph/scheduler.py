@@ -214,6 +214,8 @@ class Scheduler:
             modes.append(node_modes)
         self.consumers: list[tuple[int, ...]] = [tuple(sorted(set(c))) for c in consumers]
         self._modes = modes
+        self._matchers = [_matcher(inst.compute, m, None if len(rn.outputs) == 1 else tuple(rn.outputs))
+                          for rn, inst, m in zip(self.nodes, self.instances, modes)]
         self.runners: list[Callable[[], None]] = [self._make_runner(i) for i in range(n)]
         self._plain_runners = list(self.runners)
         # One-input, one-output nodes are run inline by solve() (no runner frame); None = use runners[i].
@@ -240,7 +242,7 @@ class Scheduler:
         if single and len(ins) <= 2 and _WRAP_LIST not in modes:
             o = outs[0]
             oc = consumers[o]
-            match = _matcher(call, modes, None)
+            match = self._matchers[i]
             if len(ins) == 1:
                 s0, = ins
                 chk0 = modes[0] == _CHECK_LIST
@@ -287,7 +289,7 @@ class Scheduler:
                 return run2
 
         # general runner: any arity, any number of outputs
-        match = _matcher(call, modes, None if single else out_names)
+        match = self._matchers[i]
         any_check = _CHECK_LIST in modes
         wraps = tuple(k for k, m in enumerate(modes) if m == _WRAP_LIST)
         node_id = rn.id
@@ -338,7 +340,7 @@ class Scheduler:
                 chain = j
         # a lone consumer is stored as an int: expiring it then needs no loop
         return (call, ins[0], outs[0], oc[0] if len(oc) == 1 else oc, modes[0] == _CHECK_LIST,
-                _matcher(call, modes, None), chain)
+                self._matchers[i], chain)
 
     # -- status bookkeeping off the hot path ----------------------------------------------------
     def _watch(self, i: int) -> None:

@@ -131,10 +131,10 @@ class GraphSpec:
 
 def parse_wire(text: str) -> tuple[str, str]:
     """Split ``"node.port"``; raises ValueError on any other form."""
-    parts = text.split(".")
-    if len(parts) != 2 or not all(p.isidentifier() for p in parts):
+    node, sep, port = text.partition(".")
+    if not sep or not node.isidentifier() or not port.isidentifier():
         raise ValueError(f"bad wire {text!r}: expected 'node.port'")
-    return parts[0], parts[1]
+    return node, port
 
 
 def _wire_from_data(value: Any) -> Wire:

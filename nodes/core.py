@@ -99,17 +99,21 @@ class Timer(Node):
     def setup(self) -> None:
         self.time = 0.0
         self.count = 0
-        self._pending_dt: float | None = None
+        self._pending_dt = 0.0
+        self._pending_ticks = 0
 
     def tick(self, dt: float) -> bool:
-        self._pending_dt = dt
+        # accumulated, not overwritten: ticks in which compute did not run (its input
+        # had no value) still count once it runs again
+        self._pending_dt += dt
+        self._pending_ticks += 1
         return True
 
     def compute(self, reset: bool) -> dict[str, Any]:
-        if self._pending_dt is not None:
+        if self._pending_ticks:
             self.time += self._pending_dt
-            self.count += 1
-            self._pending_dt = None
+            self.count += self._pending_ticks
+            self._pending_dt, self._pending_ticks = 0.0, 0
         if reset:
             self.time, self.count = 0.0, 0
         return {"elapsed": self.time, "ticks": self.count}
@@ -140,7 +144,7 @@ class Print(Node):
 
 def _show(value: Any) -> str:
     if isinstance(value, float):
-        return repr(value)
+        return repr(float(value))   # numpy float64 too: 2.5, not np.float64(2.5)
     return str(value)
 
 
