@@ -56,8 +56,23 @@ REQUIRED: Any = _Required()
 """Default of a port or param that must be given."""
 
 
+class _Typed:
+    """What ports and params share: a declared type and, for inputs and params, a default."""
+
+    type: Any
+    default: Any
+
+    @property
+    def port_type(self) -> PortType:
+        return as_type(self.type) if self.type is not None else ANY
+
+    @property
+    def required(self) -> bool:
+        return self.default is REQUIRED
+
+
 @dataclass(frozen=True)
-class Input:
+class Input(_Typed):
     """An input port: ``Input(default, type=..., unit=..., doc=..., access=...)``."""
 
     default: Any = REQUIRED
@@ -68,34 +83,23 @@ class Input:
     name: str = ""
 
     @property
-    def port_type(self) -> PortType:
-        return as_type(self.type) if self.type is not None else ANY
-
-    @property
-    def required(self) -> bool:
-        return self.default is REQUIRED
-
-    @property
     def takes_list(self) -> bool:
         return self.access == "list" or self.port_type.is_list
 
 
 @dataclass(frozen=True)
-class Output:
+class Output(_Typed):
     """An output port: ``Output(type, unit=..., doc=...)``."""
 
     type: Any = None
     unit: str | None = None
     doc: str = ""
     name: str = ""
-
-    @property
-    def port_type(self) -> PortType:
-        return as_type(self.type) if self.type is not None else ANY
+    default: Any = field(default=REQUIRED, repr=False, compare=False)  # outputs have none
 
 
 @dataclass(frozen=True)
-class Param:
+class Param(_Typed):
     """A configuration value of a class node, set in the graph file, never wired."""
 
     default: Any = REQUIRED
@@ -104,14 +108,6 @@ class Param:
     doc: str = ""
     choices: tuple | None = None
     name: str = ""
-
-    @property
-    def port_type(self) -> PortType:
-        return as_type(self.type) if self.type is not None else ANY
-
-    @property
-    def required(self) -> bool:
-        return self.default is REQUIRED
 
 
 def _first_line(doc: str | None) -> str:

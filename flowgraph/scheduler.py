@@ -18,8 +18,7 @@ The layout is chosen for the hot path:
   time and no heap or recursion is needed (a 100,000-node chain is fine);
 * each node has a *runner*, a closure made once per graph change that reads its
   input slots, calls ``compute``, compares and stores its outputs and expires
-  their consumers; one- and two-input single-output nodes get hand-specialised
-  runners because they dominate graphs and benchmarks;
+  their consumers; two-input single-output nodes get a hand-specialised one;
 * one-input one-output nodes are run inline by :meth:`Scheduler.solve` (no
   runner call), and a *linear pipeline* of them, where each node is the only
   reader of the one before and stands right after it in the order, runs as a
@@ -239,54 +238,35 @@ class Scheduler:
         missing = MISSING
         same = values_equal
 
-        if single and len(ins) <= 2 and _WRAP_LIST not in modes:
+        # Two-input single-output nodes get a hand-specialised runner (the commonest
+        # shape after one-input nodes, which solve() runs inline without a runner).
+        if single and len(ins) == 2 and _WRAP_LIST not in modes:
             o = outs[0]
             oc = consumers[o]
             match = self._matchers[i]
-            if len(ins) == 1:
-                s0, = ins
-                chk0 = modes[0] == _CHECK_LIST
+            s0, s1 = ins
+            chk = _CHECK_LIST in modes
 
-                def run1() -> None:
-                    x = values[s0]
-                    if x is missing:
-                        raise UpstreamMissing
-                    out = match((x,)) if chk0 and type(x) is list else call(x)
-                    old = values[o]
-                    t = type(out)
-                    if t is float or t is int:
-                        if type(old) is t and out == old:
-                            return
-                    elif out is old or same(out, old):
+            def run2() -> None:
+                x = values[s0]
+                y = values[s1]
+                if x is missing or y is missing:
+                    raise UpstreamMissing
+                if chk and (type(x) is list or type(y) is list):
+                    out = match((x, y))
+                else:
+                    out = call(x, y)
+                old = values[o]
+                t = type(out)
+                if t is float or t is int:
+                    if type(old) is t and out == old:
                         return
-                    values[o] = out
-                    for j in oc:
-                        expired[j] = 1
-                return run1
-            if len(ins) == 2:
-                s0, s1 = ins
-                chk = _CHECK_LIST in modes
-
-                def run2() -> None:
-                    x = values[s0]
-                    y = values[s1]
-                    if x is missing or y is missing:
-                        raise UpstreamMissing
-                    if chk and (type(x) is list or type(y) is list):
-                        out = match((x, y))
-                    else:
-                        out = call(x, y)
-                    old = values[o]
-                    t = type(out)
-                    if t is float or t is int:
-                        if type(old) is t and out == old:
-                            return
-                    elif out is old or same(out, old):
-                        return
-                    values[o] = out
-                    for j in oc:
-                        expired[j] = 1
-                return run2
+                elif out is old or same(out, old):
+                    return
+                values[o] = out
+                for j in oc:
+                    expired[j] = 1
+            return run2
 
         # general runner: any arity, any number of outputs
         match = self._matchers[i]
@@ -430,7 +410,7 @@ class Scheduler:
             try:
                 if fast is None:
                     runners[i]()
-                else:  # a one-input one-output node, run inline (see _make_runner's run1)
+                else:  # a one-input one-output node, run inline (its runner is for status changes)
                     call, s0, o, oc, chk, match, chain = fast
                     x = values[s0]
                     if x is missing:
