@@ -143,7 +143,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         graph.close()
     _log_problems(graph, seen)
     if args.json:
-        print(json.dumps({**graph.report(), "stats": stats.as_dict()}, indent=None if args.trace else 2))
+        # after per-tick JSON lines (--trace, --watch) the summary is one more line, not a block
+        print(json.dumps({**graph.report(), "stats": stats.as_dict()},
+                         indent=None if args.trace or args.watch else 2))
     elif not (args.trace or args.watch):
         _print_outputs(graph)
     if not args.quiet and (stats.ticks > 1 or rate or stats.interrupted):

@@ -527,6 +527,9 @@ class Scheduler:
                 self.expire(i)
                 continue
             j = old.position[keep[nid]]
+            if old.expired[j] or old.status[j].state in ("pending", "error"):
+                self.expire(i)     # was due to run, or failed and must retry
+                continue
             old_inputs = old.in_slot[j]
             for port, s in self.in_slot[i].items():
                 if port not in old_inputs or not values_equal(self.values[s], old.values[old_inputs[port]]):
