@@ -116,7 +116,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     def on_tick(k: int) -> None:
         if args.watch:
-            _maybe_reload(args.file, graph, watch_state)
+            _maybe_reload(args.file, graph, watch_state, settings)
         _log_problems(graph, seen)
         if args.trace or args.watch:
             if args.json:
@@ -128,11 +128,11 @@ def cmd_run(args: argparse.Namespace) -> int:
                     last_outputs.clear()
                     last_outputs.update(shown)
 
-    def on_slow(k: int, took: float) -> None:
+    def on_slow(k: int, took: float, late: float) -> None:
         slow_reports["n"] += 1
         if slow_reports["n"] <= 5 or slow_reports["n"] % 100 == 0:
-            print(f"slow tick {k}: {took * 1e3:.2f} ms, period {1e3 / rate:.2f} ms"
-                  f" ({slow_reports['n']} slow so far)", file=sys.stderr)
+            print(f"slow tick {k}: took {took * 1e3:.2f} ms, ended {late * 1e3:.2f} ms past its deadline "
+                  f"(period {1e3 / rate:.2f} ms; {slow_reports['n']} slow so far)", file=sys.stderr)
 
     previous = signal.getsignal(signal.SIGTERM)
     signal.signal(signal.SIGTERM, _raise_interrupt)
@@ -184,7 +184,9 @@ def _mtime(path: str) -> float:
         return 0.0
 
 
-def _maybe_reload(path: str, graph: Graph, state: dict[str, Any]) -> None:
+def _maybe_reload(path: str, graph: Graph, state: dict[str, Any],
+                  settings: Sequence[tuple[str, Any]] = ()) -> None:
+    """Swap in the file if it changed and is valid; --set values are applied again on top."""
     now = time.monotonic()
     if now - state["checked"] < 0.2:
         return
@@ -204,6 +206,11 @@ def _maybe_reload(path: str, graph: Graph, state: dict[str, Any]) -> None:
         return
     print(f"reloaded {path}: kept {len(changes['kept'])}, rebuilt {len(changes['added'])}, "
           f"removed {len(changes['removed'])} nodes", file=sys.stderr)
+    for target, value in settings:
+        try:
+            graph.set(target, value)
+        except FlowgraphError as exc:
+            print(f"--set {target}: no longer applies after the reload ({exc})", file=sys.stderr)
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
@@ -279,9 +286,10 @@ def cmd_describe(args: argparse.Namespace) -> int:
     print(nt.name)
     print("=" * len(nt.name))
     if nt.doc:
-        print(nt.doc)
-    print(f"\nmodule: {nt.module}" + ("   (stateful)" if nt.stateful else "   (pure)")
-          + ("   (time-driven)" if nt.time_driven else ""))
+        print(nt.doc.replace("``", ""))   # reST literals read better plain in a terminal
+    kind = "class node (setup, compute, close)" if nt.stateful else "function node (pure)"
+    print(f"\n{kind}" + (", time-driven (tick)" if nt.time_driven else "")
+          + f"; defined in {registry.origin(nt.name) or nt.module}")
     for section in ("params", "inputs", "outputs"):
         ports = d[section]
         if not ports and not (section == "inputs" and d["dynamic_ports"]):

@@ -164,7 +164,8 @@ class Graph:
         """The graph's named outputs; by default every output of every node nobody reads."""
         if self.spec.outputs:
             return {k: (w.node, w.port) for k, w in self.spec.outputs.items()}
-        read = {(w.node) for rn in self.nodes for w in rn.wires.values()}
+        # read by another node (a node feeding back into itself is still a result)
+        read = {w.node for rn in self.nodes for w in rn.wires.values() if w.node != rn.id}
         return {f"{rn.id}.{p}": (rn.id, p) for rn in self.nodes if rn.id not in read for p in rn.outputs}
 
     @property

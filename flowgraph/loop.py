@@ -13,7 +13,7 @@ after the current tick; the caller closes the graph.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Callable
 
 __all__ = ["LoopStats", "run_loop"]
@@ -29,7 +29,6 @@ class LoopStats:
     slow_ticks: int = 0
     target_rate: float | None = None
     interrupted: bool = False
-    tick_times: list[float] = field(default_factory=list, repr=False)
     scheduled: float = 0.0   # with a rate: from the start to the end of the last tick's period
 
     @property
@@ -52,14 +51,16 @@ class LoopStats:
 
 
 def run_loop(graph: Any, ticks: int | None = 1, *, rate: float | None = None, dt: float | None = None,
-             on_tick: Callable[[int], Any] | None = None, on_slow: Callable[[int, float], Any] | None = None,
+             on_tick: Callable[[int], Any] | None = None,
+             on_slow: Callable[[int, float, float], Any] | None = None,
              should_stop: Callable[[], bool] | None = None,
              clock: Callable[[], float] = time.perf_counter,
              sleep: Callable[[float], Any] = time.sleep) -> LoopStats:
     """Tick ``graph`` ``ticks`` times (None: until stopped), paced at ``rate`` Hz if given.
 
     ``on_tick(k)`` runs after each tick's solve (printing, watching files);
-    ``on_slow(k, seconds)`` when tick ``k`` overran its period; ``should_stop()``
+    ``on_slow(k, took, late)`` when tick ``k`` (which took ``took`` seconds)
+    ended ``late`` seconds past its deadline; ``should_stop()``
     is polled after every tick.  Returns :class:`LoopStats`.
     """
     if rate is not None and rate <= 0:
@@ -93,7 +94,7 @@ def run_loop(graph: Any, ticks: int | None = 1, *, rate: float | None = None, dt
                 if now > deadline:
                     stats.slow_ticks += 1
                     if on_slow is not None:
-                        on_slow(k - 1, took)
+                        on_slow(k - 1, took, now - deadline)
                     anchor, k_anchor = now, k   # restart the schedule: no catch-up burst
                 elif ticks is None or k < ticks:
                     sleep(deadline - now)

@@ -18,6 +18,7 @@ naming the plugin and the original exception.
 from __future__ import annotations
 
 import difflib
+import hashlib
 import importlib
 import importlib.util
 import pkgutil
@@ -126,7 +127,10 @@ class Registry:
             raise RegistryError(f"--nodes {path}: not a .py file or a folder")
         loaded: list[NodeType] = []
         for f in files:
-            modname = "flowgraph_user_nodes." + "_".join(f.resolve().with_suffix("").parts[-3:]).replace("-", "_").replace(".", "_")
+            # a stable module name per file: its stem plus a digest of its full path (no collisions)
+            full = str(f.resolve())
+            stem = "".join(c if c.isalnum() else "_" for c in f.stem)
+            modname = f"flowgraph_user_nodes.{stem}_{hashlib.sha1(full.encode()).hexdigest()[:10]}"
             if modname in sys.modules and modname in self._loaded_modules:
                 continue
             spec = importlib.util.spec_from_file_location(modname, f)

@@ -518,8 +518,8 @@ def test_describe_expression(capsys):
     assert rc == 0 and err == ""
     lines = out.splitlines()
     assert lines[:3] == ["core.expression", "===============",
-                         "A math formula of its inputs; each free variable of ``expr`` is an input port."]
-    assert "module: nodes.core   (stateful)" in lines
+                         "A math formula of its inputs; each free variable of expr is an input port."]
+    assert "class node (setup, compute, close); defined in nodes.core" in lines
     i = lines.index("params:")
     assert lines[i + 1] == "  expr           str, required  the formula, e.g. 'x * y + 1'"
     i = lines.index("inputs:")
@@ -533,7 +533,7 @@ def test_describe_csv_write(capsys):
     assert rc == 0
     lines = out.splitlines()
     assert lines[0] == "core.csv_write"
-    assert "The header is ``header`` if given, else the mapping's keys; it is written" in lines
+    assert "The header is header if given, else the mapping's keys; it is written" in lines
     for expected in [
         "  path           str, required  file to append to (relative to the graph file)",
         "  header         list[str], default []  column names (default: keys of a mapping input)",
@@ -549,7 +549,7 @@ def test_describe_csv_write(capsys):
 def test_describe_timer_shows_units_and_time_driven(capsys):
     rc, out, _ = cli(capsys, "describe", "core.timer")
     lines = out.splitlines()
-    assert "module: nodes.core   (stateful)   (time-driven)" in lines
+    assert "class node (setup, compute, close), time-driven (tick); defined in nodes.core" in lines
     assert "  elapsed        float, unit s  time since start or reset" in lines
     assert "  reset          bool, default false  restart from zero while true" in lines
     assert "params:" not in lines
@@ -1024,4 +1024,24 @@ def test_failed_node_is_retried_after_a_reload(tmp_path):
     g.tick(0.1)
     g.tick(0.1)
     assert g.status("f").state == "ok"
+    g.close()
+
+
+def test_a_reload_applies_the_set_values_again(tmp_path, capsys):
+    # --set overrides the file; a reload must not silently drop it
+    import flowgraph
+    from flowgraph.cli import _maybe_reload
+    f = write(tmp_path / "g.yaml", "flowgraph: 1\nnodes:\n  a: {type: core.value, params: {value: 1.0}}\n"
+                                   "  b: {type: core.expression, params: {expr: 'x + 1'}, in: {x: a.value}}\n")
+    g = flowgraph.load(f)
+    g.set("a.value", 10.0)
+    g.solve()
+    state = {"mtime": 0, "checked": -1e9}
+    f.write_text(f.read_text().replace("x + 1", "x + 2"))
+    _maybe_reload(str(f), g, state, [("a.value", 10.0), ("gone.value", 1)])
+    g.solve()
+    assert g.get("b.result") == 12.0
+    err = capsys.readouterr().err.splitlines()
+    assert err[0] == f"reloaded {f}: kept 1, rebuilt 1, removed 0 nodes"
+    assert err[1] == "--set gone.value: no longer applies after the reload (gone: no such node in the graph)"
     g.close()

@@ -94,3 +94,10 @@ def test_to_jsonable():
 
 def test_repr():
     assert repr(flowgraph.load(HELLO)) == "<Graph 'hello': 3 nodes>"
+
+
+def test_a_node_feeding_back_into_itself_is_still_a_default_output():
+    g = flowgraph.load("flowgraph: 1\nnodes:\n  acc: {type: core.expression, params: {expr: 's + 1'}, "
+                       "in: {s: {from: acc.result, delay: 1, initial: 0}}}\n")
+    g.run(ticks=3)
+    assert g.outputs == {"acc.result": 3}

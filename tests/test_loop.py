@@ -95,10 +95,11 @@ def test_long_run_stays_on_the_absolute_schedule():
 def test_slow_tick_is_counted_reported_and_the_schedule_restarts_without_burst():
     t = FakeTime()
     g = FakeGraph(t, [0.02, 0.25, 0.02, 0.02, 0.02])
-    slow: list[tuple[int, float]] = []
-    stats = run(t, g, ticks=5, rate=10.0, on_slow=lambda k, took: slow.append((k, took)))
+    slow: list[tuple[int, float, float]] = []
+    stats = run(t, g, ticks=5, rate=10.0, on_slow=lambda k, took, late: slow.append((k, took, late)))
     assert stats.slow_ticks == 1
-    assert slow == [(1, pytest.approx(0.25))]
+    # tick 1 started at 0.1 and took 0.25: it ended 0.15 past its deadline of 0.2
+    assert slow == [(1, pytest.approx(0.25), pytest.approx(0.15))]
     # tick 1 ended at 0.35 (its period ended at 0.2): tick 2 starts at once, then one period
     # after that, and so on; no burst of back-to-back ticks to catch up with 0.2 and 0.3
     assert g.starts == pytest.approx([START + x for x in (0.0, 0.1, 0.35, 0.45, 0.55)], abs=1e-9)
@@ -110,7 +111,7 @@ def test_each_slow_tick_is_reported_once_including_the_last():
     t = FakeTime()
     g = FakeGraph(t, [0.2, 0.0, 0.3])
     slow: list[int] = []
-    stats = run(t, g, ticks=3, rate=10.0, on_slow=lambda k, took: slow.append(k))
+    stats = run(t, g, ticks=3, rate=10.0, on_slow=lambda k, took, late: slow.append(k))
     assert slow == [0, 2]
     assert stats.slow_ticks == 2
 
