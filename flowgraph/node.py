@@ -34,6 +34,7 @@ node runs once per element, Grasshopper's longest-list matching) or ``"list"``
 """
 from __future__ import annotations
 
+import functools
 import inspect
 import typing
 from dataclasses import dataclass, field, replace
@@ -62,8 +63,9 @@ class _Typed:
     type: Any
     default: Any
 
-    @property
+    @functools.cached_property
     def port_type(self) -> PortType:
+        # cached in the instance dict (frozen dataclasses allow that): set() asks on every call
         return as_type(self.type) if self.type is not None else ANY
 
     @property
