@@ -305,7 +305,12 @@ def load(source: Any, registry: Registry | None = None, *, nodes: Any = ()) -> G
     FileNotFoundError
         If a path was given that does not exist.
     """
-    registry = registry or Registry.default(nodes if not isinstance(nodes, (str, os.PathLike)) else [nodes])
+    paths = [nodes] if isinstance(nodes, (str, os.PathLike)) else list(nodes)
+    if registry is None:
+        registry = Registry.default(paths)
+    else:
+        for path in paths:
+            registry.load_path(path)
     if isinstance(source, GraphSpec):
         spec = source
     elif isinstance(source, Mapping):

@@ -158,6 +158,8 @@ class Scheduler:
     ``status``       per position: :class:`NodeStatus`
     ``time_driven``  positions of nodes with ``tick(dt)``
     ``failed``       positions that failed in this tick (retried at the next)
+    ``inline``       per position: what solve() needs to run a one-input node inline, or None
+    ``_tick_warnings`` warnings raised in ``tick()``, kept through that tick's compute
     ``ticks``        ticks begun so far
     """
 
@@ -175,6 +177,7 @@ class Scheduler:
         self.low = n
         self.status = [NodeStatus() for _ in range(n)]
         self.failed: set[int] = set()
+        self._tick_warnings: dict[int, list[str]] = {}   # warnings from tick(), kept through compute
         self.ticks = 0
         self.last_run_count = 0
         self.time_driven = [i for i, rn in enumerate(self.nodes) if rn.type.time_driven]
@@ -329,10 +332,12 @@ class Scheduler:
         status = self.status[i]
         runners, inline, fast = self.runners, self.inline, self._inline_plain[i]
 
+        tick_warnings = self._tick_warnings
+
         def watched() -> None:
             plain()
             status.state, status.message, status.traceback = "ok", "", ""
-            status.warnings = []
+            status.warnings = tick_warnings.pop(i, [])   # those from this tick's tick() stay
             runners[i] = plain
             inline[i] = fast
         runners[i] = watched
@@ -375,11 +380,11 @@ class Scheduler:
             if self.values[s] is not MISSING:
                 self.values[s] = MISSING
                 for j in self.consumers[s]:
-                    self.expired[j] = 1
+                    self.expire(j)   # also from begin_tick, outside a solve: keep `low` right
 
     def _take_warnings(self, i: int) -> None:
         pending = _pending_warnings
-        self.status[i].warnings = list(pending)
+        self.status[i].warnings = self.status[i].warnings + pending
         pending.clear()
         self._watch(i)
 
@@ -477,6 +482,8 @@ class Scheduler:
                 self._fail(i, exc)
                 continue
             if pending:
+                self._tick_warnings[i] = list(pending)
+                self.status[i].warnings = []
                 self._take_warnings(i)
             if keep is not False:
                 self.expire(i)
@@ -494,9 +501,6 @@ class Scheduler:
         except KeyError:
             raise NodeError(node_id, "no such node or output", port) from None
         return self.values[slot]
-
-    def input_value(self, node_id: str, port: str) -> Any:
-        return self.values[self.in_slot[self.position[node_id]][port]]
 
     def adopt(self, old: "Scheduler", keep: dict[str, str]) -> None:
         """Take over output values, delay histories and status of kept nodes (``--watch``).

@@ -568,3 +568,73 @@ def test_linear_pipeline_keeps_per_node_status_warnings_and_errors():
     CALLS.clear()
     assert g.solve() == 5            # e2's output stays 7: e3 does not run
     assert CALLS == []
+
+
+class Ticker(Node):
+    """Time-driven node whose tick raises or warns on demand."""
+
+    type_name = "t.ticker"
+    out = Output(int)
+
+    def setup(self) -> None:
+        self.plan: list[str] = []
+        self.n = 0
+
+    def tick(self, dt: float) -> bool:
+        what = self.plan.pop(0) if self.plan else ""
+        if what == "raise":
+            raise RuntimeError("sensor unplugged")
+        if what == "warn":
+            self.warn("late sample")
+        self.n += 1
+        return True
+
+    def compute(self) -> int:
+        return self.n
+
+
+def test_errors_and_warnings_from_tick_stay_on_the_node():
+    g = load("""
+        flowgraph: 1
+        nodes:
+          k: {type: t.ticker}
+          after: {type: t.count, params: {tag: after}, in: {x: k.out}}
+    """)
+    inst = g._instances["k"]
+    inst.plan = ["", "raise", "", "warn"]
+    g.tick(0.1)
+    assert g.get("after.out") == 1
+    g.tick(0.1)
+    assert g.status("k").state == "error" and g.status("k").message == "RuntimeError: sensor unplugged"
+    assert g.status("after").state == "skipped"
+    g.tick(0.1)
+    assert g.status("k").state == "ok" and g.get("after.out") == 2
+    g.tick(0.1)
+    assert g.status("k").warnings == ["late sample"] and g.get("k.out") == 3
+
+
+def test_a_delayed_wire_from_a_failed_node_names_the_producer():
+    g = load("""
+        flowgraph: 1
+        nodes:
+          src: {type: core.value, params: {value: 0.0}}
+          inv: {type: core.expression, params: {expr: "1 / x"}, in: {x: src.value}}
+          late: {type: core.expression, params: {expr: "y"}, in: {y: {from: inv.result, delay: 1, initial: 1.0}}}
+    """)
+    g.tick(0.1)
+    assert g.get("late.result") == 1.0            # the initial value
+    g.tick(0.1)
+    assert g.status("late").state == "skipped"
+    assert g.status("late").message == "upstream inv.result has no value (failed or skipped)"
+
+
+def test_compute_returning_a_dict_without_an_output_is_a_node_error():
+    @node("t.halfdict", outputs=("a", "b"))
+    def halfdict(x: float = 0.0):
+        return {"a": x}
+
+    reg = registry()
+    reg.add(halfdict)
+    g = flowgraph.load("flowgraph: 1\nnodes:\n  p: {type: t.halfdict}\n", reg)
+    g.solve()
+    assert g.status("p").message == "NodeError: p: compute returned no value for output 'b' (outputs: a, b)"
