@@ -114,7 +114,8 @@ class Param(_Typed):
 
 def _first_line(doc: str | None) -> str:
     doc = inspect.cleandoc(doc or "")
-    return doc.split("\n\n")[0].replace("\n", " ").strip()
+    # reST literals (``x``) read better plain in one-line listings
+    return doc.split("\n\n")[0].replace("\n", " ").replace("``", "").strip()
 
 
 @dataclass

@@ -476,7 +476,7 @@ def test_nodes_lists_every_core_type_with_ports_and_doc(capsys):
                  "core.timer", "core.print", "core.csv_write"]:
         assert name in names
     by_name = {line.split()[0]: re.sub(r"^\S+\s+", "", line) for line in lines}
-    assert by_name["core.value"] == "(value) -> value  A constant value, set in the file or with ``--set id.value=...``."
+    assert by_name["core.value"] == "(value) -> value  A constant value, set in the file or with --set id.value=...."
     assert by_name["core.expression"].startswith("(dynamic) [expr] -> result  A math formula of its inputs")
     assert by_name["core.csv_write"].startswith("(values) [path, header, overwrite] -> rows, file  Append one CSV row")
     assert by_name["core.timer"] == ("(reset) -> elapsed, ticks  Elapsed time (seconds, the sum of tick dt) "
