@@ -4,7 +4,8 @@ Node types come from modules, and a module is a plugin:
 
 * the built-in ``nodes`` package: each submodule ``nodes/<prefix>.py`` holds the
   types named ``<prefix>.*``; it is imported only when one of its types is first
-  asked for, so ``flowgraph run`` does not pay for libraries a graph never uses;
+  asked for, so ``flowgraph run`` does not pay for libraries a graph never uses
+  (a type found under no module of its prefix makes the registry load them all);
 * installed distributions that declare an entry point in the group
   ``flowgraph.nodes`` whose value is a module (``mylib.nodes``);
 * files and folders given with ``--nodes PATH`` (every ``*.py`` in a folder).
@@ -166,7 +167,8 @@ class Registry:
         if nt is None:
             self._load_prefix(name.split(".", 1)[0])
             nt = self._types.get(name)
-        if nt is None and self._pending_entry_points:
+        if nt is None and (self._pending_entry_points or self._pending_builtins):
+            # not where its prefix says: a module may hold types of other prefixes too
             self.load_all()
             nt = self._types.get(name)
         return nt

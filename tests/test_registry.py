@@ -116,9 +116,10 @@ def test_only_the_module_of_the_asked_prefix_is_imported(fake_builtins):
     assert "fgtest_builtins.alpha" in sys.modules
     assert "fgtest_builtins.beta" not in sys.modules
     assert reg._loaded_modules == {"fgtest_builtins.alpha"}
-    # a name whose prefix has no module loads nothing (and nothing matches)
+    # a name found under no module of its prefix makes the registry look in all of them
+    # (a module may define types of other prefixes too); nothing matches here
     assert reg.find("gamma.three") is None
-    assert "fgtest_builtins.beta" not in sys.modules
+    assert "fgtest_builtins.beta" in sys.modules
 
 
 def test_listing_loads_every_builtin_but_not_private_modules(fake_builtins):
