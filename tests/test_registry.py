@@ -96,6 +96,10 @@ def fake_builtins(tmp_path, monkeypatch):
         @node("beta.two")
         def two(x: float = 2.0) -> float:
             return x
+
+        @node("delta.four")
+        def four(x: float = 4.0) -> float:
+            return x
         """)
     write(pkg / "_private.py", """
         from flowgraph import node
@@ -122,13 +126,19 @@ def test_only_the_module_of_the_asked_prefix_is_imported(fake_builtins):
     assert "fgtest_builtins.beta" in sys.modules
 
 
+def test_a_type_outside_its_prefix_module_is_found(fake_builtins):
+    reg = Registry()
+    reg.add_builtin_package(fake_builtins)
+    assert reg.get("delta.four").name == "delta.four"      # defined in beta.py
+
+
 def test_listing_loads_every_builtin_but_not_private_modules(fake_builtins):
     reg = Registry()
     reg.add_builtin_package(fake_builtins)
-    assert reg.names() == ["alpha.one", "beta.two"]
+    assert reg.names() == ["alpha.one", "beta.two", "delta.four"]
     assert "fgtest_builtins.beta" in sys.modules
     assert "fgtest_builtins._private" not in sys.modules
-    assert list(reg) == ["alpha.one", "beta.two"]
+    assert list(reg) == ["alpha.one", "beta.two", "delta.four"]
     assert "beta.two" in reg and "private.hidden" not in reg and 3 not in reg
 
 
