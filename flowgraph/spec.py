@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 from ._util import gc_paused
-from .errors import FlowgraphError, GraphError, GraphValidationError, Location, RegistryError
+from .errors import ExpressionError, FlowgraphError, GraphError, GraphValidationError, Location, RegistryError
 from .node import Input, NodeType, Output, Param, REQUIRED
 from .registry import Registry
 from .schema import schema_errors
@@ -288,9 +288,15 @@ def resolve(spec: GraphSpec, registry: Registry) -> list[ResolvedNode]:
         try:
             inputs, outputs = nt.ports(params)
         except FlowgraphError as exc:
-            bad = next((k for k in nt.params if k in ns.params), None)
+            # point at the param whose text is at fault (and into it, for a formula)
+            bad = next((k for k in nt.params if k in ns.params and isinstance(ns.params[k], str)
+                        and getattr(exc, "source", None) == ns.params[k]), None)
+            bad = bad or next((k for k in nt.params if k in ns.params), None)
             path = ("nodes", nid, "params", bad) if bad else ("nodes", nid)
-            err(f"node {nid!r} ({ns.type}): {exc}", *path)
+            where = spec.where(*path)
+            if bad and isinstance(exc, ExpressionError) and spec.source is not None:
+                where = spec.source.inside(path, exc.offset)
+            errors.append(GraphError(f"node {nid!r} ({ns.type}): {exc}", where, ".".join(path)))
             continue
         constants: dict[str, Any] = {}
         for key, value in ns.params.items():

@@ -210,6 +210,32 @@ class SourceMap:
             return self.value(path)
         return _location(self.filename, step[0].start_mark)
 
+    def inside(self, path: Path, offset: int) -> Location:
+        """Location of character ``offset`` of the string written at ``path``.
+
+        Exact for a one-line plain or quoted scalar that is written as it reads
+        (no escapes); otherwise the location of the value itself.  Used to point
+        at the place of an error inside a formula.
+        """
+        where = self.value(path)
+        node = self._root
+        for element in path:
+            step = self._child(node, element) if node is not None else None
+            if step is None:
+                return where
+            node = step[1]
+        if not isinstance(node, ScalarNode) or node.start_mark.line != node.end_mark.line:
+            return where
+        buffer = getattr(node.start_mark, "buffer", None)
+        if not buffer:
+            return where
+        raw = buffer[node.start_mark.pointer:node.end_mark.pointer]
+        quoted = node.style in ("'", '"')
+        text = raw[1:-1] if quoted else raw
+        if text != node.value or where.line != node.start_mark.line + 1 or not 0 <= offset <= len(text):
+            return where          # escapes, or reached through an alias: no exact mapping
+        return Location(self.filename, where.line, where.col + offset + (1 if quoted else 0))
+
     def _child(self, node: Node, element: PathElement) -> tuple[Node | None, Node, Mark] | None:
         """One step down: (key node or None, child node, mark of the child)."""
         if isinstance(node, MappingNode):

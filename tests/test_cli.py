@@ -428,10 +428,10 @@ def test_validate_invalid_reports_every_error(capsys, tmp_path):
     lines = error_lines(err, f)
     # every problem of the file, in file order
     assert [line[len(str(f)):].split(":")[1:3] for line in lines] == [
-        ["3", "13"], ["4", "63"], ["5", "45"], ["7", "6"], ["8", "42"], ["9", "14"]]
+        ["3", "13"], ["4", "63"], ["5", "49"], ["7", "6"], ["8", "42"], ["9", "14"]]
     assert (f"{f}:9:14: output 'x': node 'b' (core.expression) has no output 'reslt' (it has: result); "
             "did you mean 'result'? [outputs.x]") in lines
-    assert (f"{f}:5:45: node 'c' (core.expression): unexpected end of expression (at column 4 of 'x +') "
+    assert (f"{f}:5:49: node 'c' (core.expression): unexpected end of expression (at column 4 of 'x +') "
             "[nodes.c.params.expr]") in lines
 
 

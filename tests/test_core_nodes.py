@@ -186,12 +186,13 @@ def test_expression_error_stays_on_the_node_and_downstream_is_skipped(load):
     assert g.problems == {}
 
 
-@pytest.mark.parametrize("expr, message", [
-    ("x +", "node 'e' (core.expression): unexpected end of expression (at column 4 of 'x +')"),
+@pytest.mark.parametrize("expr, message, col", [
+    # the column points into the formula: just past "x +", and at "result"
+    ("x +", "node 'e' (core.expression): unexpected end of expression (at column 4 of 'x +')", 49),
     ("result + 1", "node 'e' (core.expression): variable name 'result' is reserved "
-                   "(at column 1 of 'result + 1')"),
+                   "(at column 1 of 'result + 1')", 46),
 ])
-def test_expression_bad_formula_is_a_load_error(load, expr, message):
+def test_expression_bad_formula_is_a_load_error(load, expr, message, col):
     with pytest.raises(GraphValidationError) as info:
         load(f"""
             nodes:
@@ -200,7 +201,7 @@ def test_expression_bad_formula_is_a_load_error(load, expr, message):
     (err,) = info.value.errors
     assert err.message == message
     assert err.field == "nodes.e.params.expr"
-    assert (err.location.line, err.location.col) == (3, 45)
+    assert (err.location.line, err.location.col) == (3, col)
 
 
 def test_expression_missing_variable_is_a_load_error(load):

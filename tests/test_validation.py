@@ -55,7 +55,7 @@ CASES = [
     ("  a: {type: core.expression, params: {expr: 'x + y', x: 1}}\n", "{type",
      "node 'a' (core.expression): missing required input 'y' (any); wire it in 'in' "
      "or give a value in 'params' [nodes.a.in.y]"),
-    ("  a: {type: core.expression, params: {expr: 'x +* 2'}}\n", "'x +* 2'",
+    ("  a: {type: core.expression, params: {expr: 'x +* 2'}}\n", "* 2",   # inside the formula
      "node 'a' (core.expression): unexpected '*' (at column 4 of 'x +* 2') [nodes.a.params.expr]"),
     ("  a: {type: core.value, params: {value: 1}}\n  b: {type: core.series, params: {start: 1}, in: {start: a.value}}\n",
      "start",
@@ -85,6 +85,28 @@ def test_a_misspelt_param_is_reported_with_the_missing_input_it_leaves():
         "wire it in 'in' or give a value in 'params' [nodes.a.in.value]",
         f"g.yaml:{at(body, 'valeu')}: node 'a' (core.value) has no param or input 'valeu' "
         "(expected one of: value); did you mean 'value'? [nodes.a.params.valeu]"]
+
+
+@pytest.mark.parametrize("written, token", [
+    ('"sin(x))"', "))"),                       # double-quoted
+    ("sin(x))", "))"),                         # plain
+    ("'sin(x))'", "))"),                       # single-quoted
+])
+def test_a_formula_error_points_into_the_formula(written, token):
+    body = f"  a: {{type: core.expression, params: {{expr: {written}}}}}\n"
+    (err,) = errors_of(HEAD + body)
+    line, col = at(body, token).split(":")
+    assert err.startswith(f"g.yaml:{line}:{int(col) + 1}: node 'a' (core.expression): unexpected ')'")
+
+
+def test_a_formula_with_escapes_or_on_several_lines_points_at_its_start():
+    body = '  a: {type: core.expression, params: {expr: "\\x41 +"}}\n'
+    (err,) = errors_of(HEAD + body)
+    quote = '"'
+    assert err.startswith(f"g.yaml:{at(body, quote)}: ")
+    body = "  a:\n    type: core.expression\n    params:\n      expr: >\n        x +\n"
+    (err,) = errors_of(HEAD + body)
+    assert err.startswith(f"g.yaml:{at(body, '>')}: ")
 
 
 def test_a_cycle_without_delay_is_refused_and_named():
