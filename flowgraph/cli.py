@@ -2,7 +2,8 @@
 
 ::
 
-    flowgraph run FILE [--set id.port=VALUE]... [--ticks N] [--rate HZ] [--json] [--watch] [--nodes PATH]
+    flowgraph run FILE [--set id.port=VALUE]... [--ticks N] [--rate HZ] [--json] [--watch] [--profile]
+                       [--nodes PATH]
     flowgraph validate FILE... [--nodes PATH]     exit 0, or file:line:col: message lines and exit 1
     flowgraph nodes [PREFIX]                      every node type, its ports, one line of doc
     flowgraph describe TYPE [--json]              one node type in full
@@ -134,6 +135,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             print(f"slow tick {k}: took {took * 1e3:.2f} ms, ended {late * 1e3:.2f} ms past its deadline "
                   f"(period {1e3 / rate:.2f} ms; {slow_reports['n']} slow so far)", file=sys.stderr)
 
+    if args.profile:
+        graph.start_profiling()
     previous = signal.getsignal(signal.SIGTERM)
     signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
@@ -144,13 +147,34 @@ def cmd_run(args: argparse.Namespace) -> int:
     _log_problems(graph, seen)
     if args.json:
         # after per-tick JSON lines (--trace, --watch) the summary is one more line, not a block
-        print(json.dumps({**graph.report(), "stats": stats.as_dict()},
-                         indent=None if args.trace or args.watch else 2))
+        summary = {**graph.report(), "stats": stats.as_dict()}
+        if args.profile:
+            summary["profile"] = graph.profile()
+        print(json.dumps(summary, indent=None if args.trace or args.watch else 2))
     elif not (args.trace or args.watch):
         _print_outputs(graph)
     if not args.quiet and (stats.ticks > 1 or rate or stats.interrupted):
         print(("stopped: " if stats.interrupted else "") + stats.summary(), file=sys.stderr)
+    if args.profile and not args.json:
+        _print_profile(graph.profile(), stats.elapsed)
     return 1 if any(st.state == "error" for st in graph.problems.values()) else 0
+
+
+def _print_profile(rows: list[dict[str, Any]], elapsed: float, limit: int = 20) -> None:
+    """The slowest nodes as a table on stderr."""
+    total = sum(r["total_s"] for r in rows)
+    print(f"profile: {total * 1e3:.2f} ms in node computes over {elapsed:.3f} s "
+          f"({len(rows)} nodes ran; slowest first)", file=sys.stderr)
+    width = max([len(r["node"]) for r in rows[:limit]] + [4])
+    tw = max([len(r["type"]) for r in rows[:limit]] + [4])
+    print(f"  {'node':<{width}}  {'type':<{tw}}  {'runs':>7}  {'total ms':>9}  {'mean us':>9}  {'share':>6}",
+          file=sys.stderr)
+    for r in rows[:limit]:
+        share = r["total_s"] / total * 100 if total else 0.0
+        print(f"  {r['node']:<{width}}  {r['type']:<{tw}}  {r['runs']:>7}  {r['total_s'] * 1e3:>9.3f}  "
+              f"{r['mean_us']:>9.1f}  {share:>5.1f}%", file=sys.stderr)
+    if len(rows) > limit:
+        print(f"  ... {len(rows) - limit} more nodes", file=sys.stderr)
 
 
 def _positive_rate(text: str) -> float:
@@ -342,6 +366,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--json", action="store_true", help="print outputs, node states and stats as JSON")
     r.add_argument("--watch", action="store_true", help="reload the file when it changes, keeping node state")
     r.add_argument("--trace", action="store_true", help="print the outputs after every tick")
+    r.add_argument("--profile", action="store_true",
+                   help="time every node; print the slowest at the end (in --json: a 'profile' list)")
     r.add_argument("-q", "--quiet", action="store_true", help="no node logs or run summary on stderr")
     with_nodes(r)
     r.set_defaults(func=cmd_run)

@@ -205,6 +205,22 @@ class Graph:
         if self._closed:
             raise NodeError(self.spec.name or "graph", "the graph is closed")
 
+    # -- profiling -----------------------------------------------------------------------------
+    def start_profiling(self) -> None:
+        """Time every node's compute from now on (a little slower: no inlined fast path)."""
+        n = len(self.nodes)
+        self.scheduler.profile = ([0.0] * n, [0] * n)
+
+    def profile(self) -> list[dict[str, Any]]:
+        """Per node, slowest first: id, type, runs, total seconds and mean microseconds per run."""
+        if self.scheduler.profile is None:
+            return []
+        seconds, runs = self.scheduler.profile
+        rows = [{"node": rn.id, "type": rn.spec.type, "runs": r, "total_s": t,
+                 "mean_us": t / r * 1e6 if r else 0.0}
+                for rn, t, r in zip(self.nodes, seconds, runs) if r]
+        return sorted(rows, key=lambda row: -row["total_s"])
+
     # -- status ----------------------------------------------------------------------------------
     def status(self, node_id: str) -> NodeStatus:
         if node_id not in self.scheduler.position:
@@ -257,6 +273,13 @@ class Graph:
             instances[rn.id] = self._instances[rn.id] if rn.id in keep else self._make_instance(rn)
         scheduler = Scheduler(nodes, [instances[rn.id] for rn in nodes])
         scheduler.adopt(self.scheduler, keep)
+        if self.scheduler.profile is not None:     # keep timing, with the kept nodes' figures
+            old_seconds, old_runs = self.scheduler.profile
+            seconds, runs = [0.0] * len(nodes), [0] * len(nodes)
+            for nid, oid in keep.items():
+                i, j = scheduler.position[nid], self.scheduler.position[oid]
+                seconds[i], runs[i] = old_seconds[j], old_runs[j]
+            scheduler.profile = (seconds, runs)
         self.spec, self.nodes, self._instances, self.scheduler = spec, nodes, instances, scheduler
         return {"kept": sorted(keep), "added": sorted(set(instances) - set(keep)),
                 "removed": sorted(set(old_ids) - set(instances))}

@@ -40,6 +40,7 @@ are the only legal way to close a cycle.
 """
 from __future__ import annotations
 
+import time
 import traceback
 from collections import deque
 from dataclasses import dataclass, field
@@ -160,6 +161,7 @@ class Scheduler:
     ``failed``       positions that failed in this tick (retried at the next)
     ``inline``       per position: what solve() needs to run a one-input node inline, or None
     ``_tick_warnings`` warnings raised in ``tick()``, kept through that tick's compute
+    ``profile``      None, or per position (seconds spent, runs) while timing nodes
     ``ticks``        ticks begun so far
     """
 
@@ -178,6 +180,7 @@ class Scheduler:
         self.status = [NodeStatus() for _ in range(n)]
         self.failed: set[int] = set()
         self._tick_warnings: dict[int, list[str]] = {}   # warnings from tick(), kept through compute
+        self.profile: tuple[list[float], list[int]] | None = None  # per node: seconds, runs (when timing)
         self.ticks = 0
         self.last_run_count = 0
         self.time_driven = [i for i, rn in enumerate(self.nodes) if rn.type.time_driven]
@@ -401,6 +404,8 @@ class Scheduler:
 
     def solve(self) -> int:
         """Run every expired node once, in topological order; return how many ran."""
+        if self.profile is not None:
+            return self._solve_timed()
         expired, runners, inline, values = self.expired, self.runners, self.inline, self.values
         pending = _pending_warnings
         missing = MISSING
@@ -456,6 +461,34 @@ class Scheduler:
                 break
             if not expired[i]:
                 i = expired.find(1, i)
+        self.low = n
+        self.last_run_count = ran
+        return ran
+
+    def _solve_timed(self) -> int:
+        """solve() that times every node (``profile``); each node runs through its runner."""
+        seconds, runs = self.profile
+        expired, runners, pending = self.expired, self.runners, _pending_warnings
+        clock = time.perf_counter
+        n = len(expired)
+        i = expired.find(1, self.low) if self.low < n else -1
+        ran = 0
+        while i >= 0:
+            expired[i] = 0
+            ran += 1
+            t0 = clock()
+            try:
+                runners[i]()
+            except UpstreamMissing:
+                self._skip(i)
+            except Exception as exc:
+                pending.clear()
+                self._fail(i, exc)
+            seconds[i] += clock() - t0
+            runs[i] += 1
+            if pending:
+                self._take_warnings(i)
+            i = expired.find(1, i + 1)
         self.low = n
         self.last_run_count = ran
         return ran

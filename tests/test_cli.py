@@ -1045,3 +1045,20 @@ def test_a_reload_applies_the_set_values_again(tmp_path, capsys):
     assert err[0] == f"reloaded {f}: kept 1, rebuilt 1, removed 0 nodes"
     assert err[1] == "--set gone.value: no longer applies after the reload (gone: no such node in the graph)"
     g.close()
+
+
+def test_run_profile_prints_the_slowest_nodes(capsys):
+    rc, out, err = cli(capsys, "run", HELLO, "--ticks", "3", "--profile", "-q")
+    assert rc == 0 and out == "result = 5.0\ntotal = 15.0\n"
+    lines = err.splitlines()
+    assert lines[0].startswith("profile: ") and lines[0].endswith("(3 nodes ran; slowest first)")
+    assert lines[1].split() == ["node", "type", "runs", "total", "ms", "mean", "us", "share"]
+    runs = {line.split()[0]: int(line.split()[2]) for line in lines[2:]}
+    assert runs == {"a": 1, "b": 1, "acc": 3}
+
+
+def test_run_profile_in_json(capsys):
+    rc, out, err = cli(capsys, "run", HELLO, "--ticks", "2", "--profile", "--json")
+    data = json.loads(out)
+    assert {r["node"]: r["runs"] for r in data["profile"]} == {"a": 1, "b": 1, "acc": 2}
+    assert set(data["profile"][0]) == {"node", "type", "runs", "total_s", "mean_us"}

@@ -638,3 +638,33 @@ def test_compute_returning_a_dict_without_an_output_is_a_node_error():
     g = flowgraph.load("flowgraph: 1\nnodes:\n  p: {type: t.halfdict}\n", reg)
     g.solve()
     assert g.status("p").message == "NodeError: p: compute returned no value for output 'b' (outputs: a, b)"
+
+
+def test_profiling_times_every_node_and_keeps_the_semantics():
+    g = load("""
+        flowgraph: 1
+        nodes:
+          v: {type: core.value, params: {value: 1.0}}
+          e1: {type: core.expression, params: {expr: "x + 1"}, in: {x: v.value}}
+          bad: {type: t.fail_if, params: {bad: 3.0}, in: {x: e1.result}}
+          after: {type: t.count, params: {tag: after}, in: {x: bad.out}}
+          lone: {type: core.value, params: {value: 5}}
+    """)
+    assert g.profile() == []
+    g.start_profiling()
+    g.solve()
+    g.set("v.value", 2.0)            # e1 = 3: 'bad' fails, 'after' is skipped
+    g.solve()
+    assert g.status("bad").state == "error" and g.status("after").state == "skipped"
+    g.set("v.value", 5.0)
+    g.solve()
+    rows = {r["node"]: r for r in g.profile()}
+    assert {k: r["runs"] for k, r in rows.items()} == {"v": 3, "e1": 3, "bad": 3, "after": 3, "lone": 1}
+    assert all(r["total_s"] >= 0 and r["mean_us"] == pytest.approx(r["total_s"] / r["runs"] * 1e6) for r in rows.values())
+    assert [r["total_s"] for r in g.profile()] == sorted((r["total_s"] for r in rows.values()), reverse=True)
+    assert g.get("after.out") == 6.0 and rows["e1"]["type"] == "core.expression"
+    # a param change rebuilds the scheduler: timing goes on, kept nodes keep their figures
+    g.set("e1.expr", "x * 2")
+    g.solve()
+    after = {r["node"]: r["runs"] for r in g.profile()}
+    assert after["v"] == 3 and after["after"] == 4 and after["e1"] == 1
