@@ -34,7 +34,6 @@ node runs once per element, Grasshopper's longest-list matching) or ``"list"``
 """
 from __future__ import annotations
 
-import functools
 import inspect
 import typing
 from dataclasses import dataclass, field, replace
@@ -63,10 +62,13 @@ class _Typed:
     type: Any
     default: Any
 
-    @functools.cached_property
+    def __post_init__(self) -> None:
+        # parsed once (and a bad annotation fails at declaration): set() asks on every call
+        object.__setattr__(self, "_port_type", as_type(self.type) if self.type is not None else ANY)
+
+    @property
     def port_type(self) -> PortType:
-        # cached in the instance dict (frozen dataclasses allow that): set() asks on every call
-        return as_type(self.type) if self.type is not None else ANY
+        return self._port_type  # type: ignore[attr-defined]
 
     @property
     def required(self) -> bool:
