@@ -23,6 +23,7 @@ topological order.  The scheduler is built from that and nothing else.
 """
 from __future__ import annotations
 
+import copy
 import difflib
 import heapq
 import os
@@ -327,7 +328,9 @@ def resolve(spec: GraphSpec, registry: Registry) -> list[ResolvedNode]:
                 err(f"node {nid!r} ({ns.type}): missing required input {port!r} ({inp.port_type}); "
                     f"wire it in 'in' or give a value in 'params'", "nodes", nid, fld=f"nodes.{nid}.in.{port}")
             else:
-                constants[port] = inp.default
+                # a fresh copy of a mutable default, so that nodes never share one list
+                default = inp.default
+                constants[port] = copy.copy(default) if isinstance(default, (list, dict)) else default
         resolved[nid] = ResolvedNode(ns, nt, inputs, outputs, params, constants,
                                      {k: w for k, w in ns.inputs.items() if k in inputs})
 
