@@ -181,6 +181,7 @@ class Scheduler:
         self.failed: set[int] = set()
         self._tick_warnings: dict[int, list[str]] = {}   # warnings from tick(), kept through compute
         self.profile: tuple[list[float], list[int]] | None = None  # per node: seconds, runs (when timing)
+        self._slot_names: dict[int, str] | None = None   # slot -> 'node.port', for skip messages
         self.ticks = 0
         self.last_run_count = 0
         self.time_driven = [i for i, rn in enumerate(self.nodes) if rn.type.time_driven]
@@ -246,6 +247,8 @@ class Scheduler:
 
         # Two-input single-output nodes get a hand-specialised runner (the commonest
         # shape after one-input nodes, which solve() runs inline without a runner).
+        # Its compare-and-store lines repeat solve()'s on purpose: a shared helper
+        # would add a call per node on the hot path.
         if single and len(ins) == 2 and _WRAP_LIST not in modes:
             o = outs[0]
             oc = consumers[o]
@@ -369,14 +372,14 @@ class Scheduler:
         self._watch(i)
 
     def _producer_of(self, slot: int) -> str | None:
-        for j, outs in enumerate(self.out_slot):
-            for port, s in outs.items():
-                if s == slot:
-                    return f"{self.nodes[j].id}.{port}"
-        for d in self.delays:
-            if d.target == slot:
-                return self._producer_of(d.source)
-        return None
+        """``node.port`` whose value a slot holds (through a delay too), or None for a constant."""
+        if self._slot_names is None:   # built on the first skip: a failing chain would rescan per node
+            names = {s: f"{rn.id}.{port}" for rn, outs in zip(self.nodes, self.out_slot)
+                     for port, s in outs.items()}
+            for d in self.delays:
+                names[d.target] = names[d.source]
+            self._slot_names = names
+        return self._slot_names.get(slot)
 
     def _clear_outputs(self, i: int) -> None:
         for s in self.out_slot[i].values():

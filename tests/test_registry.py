@@ -342,42 +342,26 @@ def test_plugin_that_imports_a_missing_module(tmp_path):
                                "No module named 'fgtest_no_such_module'")
 
 
-def test_node_class_whose_compute_does_not_match_its_ports(tmp_path):
-    f = write(tmp_path / "badsig.py", """
+@pytest.mark.parametrize("name, signature, expected", [
+    ("Bad", "b, a", "compute(self, a, b), not compute(self, b, a)"),     # wrong order
+    ("Short", "a", "compute(self, a, b), not compute(self, a)"),         # an input missing
+])
+def test_node_class_whose_compute_does_not_match_its_ports(tmp_path, name, signature, expected):
+    f = write(tmp_path / f"{name.lower()}.py", f"""
         from flowgraph import Input, Node, Output
 
-        class Bad(Node):
-            type_name = "bad.order"
+        class {name}(Node):
+            type_name = "bad.{name.lower()}"
             a = Input(0.0)
             b = Input(0.0)
             out = Output(float)
 
-            def compute(self, b, a):
-                return a - b
-        """)
-    with pytest.raises(RegistryError) as info:
-        Registry.default([f], entry_points=False)
-    assert str(info.value) == (f"{f}: Bad.compute must take the inputs in port order: "
-                               "compute(self, a, b), not compute(self, b, a)")
-
-
-def test_node_class_whose_compute_misses_an_input(tmp_path):
-    f = write(tmp_path / "missing_arg.py", """
-        from flowgraph import Input, Node, Output
-
-        class Short(Node):
-            type_name = "bad.short"
-            a = Input(0.0)
-            b = Input(0.0)
-            out = Output(float)
-
-            def compute(self, a):
+            def compute(self, {signature}):
                 return a
         """)
     with pytest.raises(RegistryError) as info:
-        Registry().load_path(f)
-    assert str(info.value) == (f"{f}: Short.compute must take the inputs in port order: "
-                               "compute(self, a, b), not compute(self, a)")
+        Registry.default([f], entry_points=False)
+    assert str(info.value) == f"{f}: {name}.compute must take the inputs in port order: {expected}"
 
 
 def test_node_class_with_star_args_compute_is_accepted(tmp_path):
