@@ -57,7 +57,7 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import scipy.linalg as sla
@@ -285,21 +285,54 @@ def _zhang_ohsaki(structure: Structure, C: sp.csr_matrix, G: sp.csr_matrix, t: n
     return t, max_iterations
 
 
+def _levenberg_marquardt(x: np.ndarray, residual: Callable[[np.ndarray], np.ndarray],
+                         jacobian: Callable[[np.ndarray], sp.spmatrix], converged: Callable[[np.ndarray], bool],
+                         max_iterations: int) -> tuple[np.ndarray, int, bool]:
+    """Minimise |residual(x)|^2 from x: sparse Levenberg-Marquardt with identity damping.
+
+    Identity damping (not Marquardt's diagonal) makes each step the smallest
+    move that reduces the residual, so on an underdetermined system (a
+    tensegrity has many equilibria) the iteration ends near where it started.
+    Returns (x, iterations, converged).
+    """
+    r = residual(x)
+    mu = 1e-6
+    for it in range(max_iterations):
+        if converged(x):
+            return x, it, True
+        J = jacobian(x).tocsr()
+        JTJ = (J.T @ J).tocsc()
+        grad = J.T @ r
+        eye = sp.identity(JTJ.shape[0], format="csc")
+        base = float(r @ r)
+        while True:
+            try:
+                step = spla.splu((JTJ + mu * eye).tocsc()).solve(-grad)
+            except RuntimeError:
+                step = None
+            if step is not None and np.all(np.isfinite(step)):
+                xn = x + step
+                rn = residual(xn)
+                if float(rn @ rn) < base:
+                    x, r = xn, rn
+                    mu = max(mu / 10.0, 1e-15)
+                    break
+            mu *= 10.0
+            if mu > 1e12:
+                return x, it + 1, False
+    return x, max_iterations, converged(x)
+
+
 def _gauss_newton(C: sp.csr_matrix, G: sp.csr_matrix, X: np.ndarray, t: np.ndarray, tol: float,
                   max_iterations: int) -> tuple[np.ndarray, np.ndarray, int, float]:
-    """Stage 2: minimise |E(Gt) X|^2 over X and t, LM-damped.
+    """Stage 2: minimise |E(Gt) X|^2 over X and t (all nodes).
 
     The scale of t is fixed by holding its largest entry (a normalisation row
     t0 . t = 1 would couple every class and make the normal matrix dense).
     """
     n = X.shape[0]
-    ref = int(np.argmax(np.abs(t)))
-    keep = np.arange(len(t)) != ref
+    keep = np.arange(len(t)) != int(np.argmax(np.abs(t)))
     Gk = G[:, keep].tocsc()
-
-    def residual(X: np.ndarray, t: np.ndarray) -> np.ndarray:
-        return (force_density_matrix(C, G @ t) @ X).T.ravel()
-
     # pin the three lowest nodes and the z of the next node up: E X = 0 is homogeneous in X, and
     # an unpinned geometry would shrink to reduce the residual (see _gauss_newton_reduced)
     order = np.argsort(X[:, 2], kind="stable")
@@ -309,44 +342,29 @@ def _gauss_newton(C: sp.csr_matrix, G: sp.csr_matrix, X: np.ndarray, t: np.ndarr
     free[2, above] = False
     free = free.ravel()
     nfree = int(free.sum())
-    r = residual(X, t)
-    mu = 1e-6
-    it = 0
-    for it in range(1, max_iterations + 1):
-        q = G @ t
-        res = _residual(C, q, X)
-        if res < tol:
-            return X, t, it - 1, res
-        E = force_density_matrix(C, q)
-        Jx = sp.block_diag([E, E, E], format="csc")[:, free]
-        Jt = _equilibrium_matrix(C, X) @ Gk
-        J = sp.hstack([Jx, Jt]).tocsr()
-        JTJ = (J.T @ J).tocsc()
-        grad = J.T @ r
-        # identity damping (not Marquardt's diagonal): each step is then the smallest move that
-        # reduces the residual, so the iteration ends at the equilibrium nearest the design
-        eye = sp.identity(JTJ.shape[0], format="csc")
-        base = float(r @ r)
-        while True:
-            try:
-                step = spla.splu((JTJ + mu * eye).tocsc()).solve(-grad)
-            except RuntimeError:
-                step = None
-            if step is not None and np.all(np.isfinite(step)):
-                dx = np.zeros(3 * n)
-                dx[free] = step[:nfree]
-                Xn = X + dx.reshape(3, n).T
-                tn = t.copy()
-                tn[keep] += step[nfree:]
-                rn = residual(Xn, tn)
-                if float(rn @ rn) < base:
-                    X, t, r = Xn, tn, rn
-                    mu = max(mu / 10.0, 1e-15)
-                    break
-            mu *= 10.0
-            if mu > 1e12:
-                return X, t, it, _residual(C, G @ t, X)
-    return X, t, it, _residual(C, G @ t, X)
+    base_x, base_t = X.T.ravel().copy(), t.copy()
+
+    def unpack(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        x = base_x.copy()
+        x[free] = z[:nfree]
+        tt = base_t.copy()
+        tt[keep] = z[nfree:]
+        return x.reshape(3, n).T, tt
+
+    def residual(z: np.ndarray) -> np.ndarray:
+        X, t = unpack(z)
+        return (force_density_matrix(C, G @ t) @ X).T.ravel()
+
+    def jacobian(z: np.ndarray) -> sp.spmatrix:
+        X, t = unpack(z)
+        E = force_density_matrix(C, G @ t)
+        return sp.hstack([sp.block_diag([E, E, E], format="csc")[:, free], _equilibrium_matrix(C, X) @ Gk])
+
+    z0 = np.concatenate([base_x[free], base_t[keep]])
+    z, its, _ = _levenberg_marquardt(z0, residual, jacobian, lambda z: _residual(C, G @ unpack(z)[1], unpack(z)[0]) < tol,
+                                     max_iterations)
+    X, t = unpack(z)
+    return X, t, its, _residual(C, G @ t, X)
 
 
 class _CyclicReduction:
@@ -460,74 +478,51 @@ def _gauss_newton_reduced(red: _CyclicReduction, G: sp.csr_matrix, X: np.ndarray
     member_class = np.asarray(G.argmax(axis=1)).ravel()
     adjacency = sp.csr_matrix((np.ones(len(red.rows)), (red.rows, red.other_rep)), shape=(red.size, red.size))
     adjacency = ((adjacency + adjacency.T + sp.identity(red.size)) > 0).astype(float).tocsr()
-
-    def residual(Y: np.ndarray, t: np.ndarray) -> np.ndarray:
-        return red.matrix(G @ t) @ Y.ravel()
-
-    r = residual(Y, t)
+    r0 = red.matrix(G @ t) @ Y.ravel()
     force_scale = float(np.abs(G @ t).max() * np.abs(Y).max())
-    node_res = np.linalg.norm(r.reshape(-1, 3), axis=1)
-    active = node_res > 1e-9 * force_scale
-    rings = 2
-    total = 0
+    active = np.linalg.norm(r0.reshape(-1, 3), axis=1) > 1e-9 * force_scale
+    rings, total = 2, 0
     while True:
         grown = active.astype(float)
         for _ in range(rings):
             grown = adjacency @ grown
         act_nodes = grown > 0
-        all_active = bool(act_nodes.all())
+        everything = bool(act_nodes.all())
         free = np.repeat(act_nodes, 3) & ~pinned
         act_classes = np.zeros(len(t), bool)
         act_classes[member_class[red.members[act_nodes[red.rows]]]] = True
         act_classes[ref] = False
-        budget = max_iterations if all_active else min(max_iterations, 12)
-        Y, t, r, its, ok = _lm_reduced(red, G, Gc, Y, t, r, free, act_classes, tol, budget, C, residual)
+        nfree = int(free.sum())
+        base_y, base_t = Y.ravel().copy(), t.copy()
+
+        def unpack(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            y = base_y.copy()
+            y[free] = z[:nfree]
+            tt = base_t.copy()
+            tt[act_classes] = z[nfree:]
+            return y.reshape(-1, 3), tt
+
+        def residual(z: np.ndarray) -> np.ndarray:
+            Y, t = unpack(z)
+            return red.matrix(G @ t) @ Y.ravel()
+
+        def jacobian(z: np.ndarray) -> sp.spmatrix:
+            Y, t = unpack(z)
+            return sp.hstack([red.matrix(G @ t)[:, free], red.class_jacobian(Y, Gc)[:, act_classes]])
+
+        def converged(z: np.ndarray) -> bool:
+            Y, t = unpack(z)
+            return _residual(C, G @ t, red.expand(Y)) < tol
+
+        z0 = np.concatenate([base_y[free], base_t[act_classes]])
+        budget = max_iterations if everything else min(max_iterations, 12)
+        z, its, ok = _levenberg_marquardt(z0, residual, jacobian, converged, budget)
+        Y, t = unpack(z)
         total += its
-        if ok or all_active:
+        if ok or everything:
             X = red.expand(Y)
             return X, t, total, _residual(C, G @ t, X)
         rings *= 2
-
-
-def _lm_reduced(red: _CyclicReduction, G: sp.csr_matrix, Gc: sp.csc_matrix, Y: np.ndarray, t: np.ndarray,
-                r: np.ndarray, free: np.ndarray, act_classes: np.ndarray, tol: float, max_iterations: int,
-                C: sp.csr_matrix, residual: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, bool]:
-    """Levenberg-Marquardt iterations on the free coordinates and active classes."""
-    nfree = int(free.sum())
-    mu = 1e-6
-    for it in range(max_iterations):
-        if _residual(C, G @ t, red.expand(Y)) < tol:
-            return Y, t, r, it, True
-        Jy = red.matrix(G @ t)[:, free]
-        Jt = red.class_jacobian(Y, Gc)[:, act_classes]
-        J = sp.hstack([Jy, Jt]).tocsr()
-        # rows that no active unknown touches cannot change: leave them out of the solve
-        JTJ = (J.T @ J).tocsc()
-        grad = J.T @ r
-        # identity damping (not Marquardt's diagonal): each step is the smallest move that
-        # reduces the residual, so the iteration ends at an equilibrium near the design
-        eye = sp.identity(JTJ.shape[0], format="csc")
-        base = float(r @ r)
-        while True:
-            try:
-                step = spla.splu((JTJ + mu * eye).tocsc()).solve(-grad)
-            except RuntimeError:
-                step = None
-            if step is not None and np.all(np.isfinite(step)):
-                dy = np.zeros(3 * red.size)
-                dy[free] = step[:nfree]
-                Yn = Y + dy.reshape(-1, 3)
-                tn = t.copy()
-                tn[act_classes] += step[nfree:]
-                rn = residual(Yn, tn)
-                if float(rn @ rn) < base:
-                    Y, t, r = Yn, tn, rn
-                    mu = max(mu / 10.0, 1e-15)
-                    break
-            mu *= 10.0
-            if mu > 1e12:
-                return Y, t, r, it + 1, False
-    return Y, t, r, max_iterations, _residual(C, G @ t, red.expand(Y)) < tol
 
 
 def _initial_class_densities(C: sp.csr_matrix, G: sp.csr_matrix, X: np.ndarray, signs: np.ndarray) -> np.ndarray:

@@ -276,7 +276,16 @@ def prism(n: int = 3, stages: int = 1, *, radius: float = 0.05, height: float = 
                      EA=ea, fixed=fixed, plates=plates, meta=meta)
 
 
-class SpineNode(Node):
+class _Generator(Node):
+    """A node that builds its structure once, from its params (so bad params fail at load)."""
+
+    built: Structure
+
+    def compute(self) -> dict[str, Any]:
+        return {"structure": self.built, "counts": self.built.counts()}
+
+
+class SpineNode(_Generator):
     """The paper's multi-layer tensegrity spine (design geometry; form-find it for equilibrium)."""
 
     type_name = "tensegrity.spine"
@@ -300,11 +309,8 @@ class SpineNode(Node):
                            twist=p["twist"] or None, stagger=p["stagger"], cable_EA=p["cable_EA"],
                            strut_EA=p["strut_EA"], paper_layers=p["paper_layers"])
 
-    def compute(self) -> dict[str, Any]:
-        return {"structure": self.built, "counts": self.built.counts()}
 
-
-class PrismNode(Node):
+class PrismNode(_Generator):
     """A twisted tensegrity n-prism, or a column of ``stages`` prisms sharing rings."""
 
     type_name = "tensegrity.prism"
@@ -323,6 +329,3 @@ class PrismNode(Node):
         p = self.params
         self.built = prism(p["n"], p["stages"], radius=p["radius"], height=p["height"], twist=p["twist"] or None,
                            alternate=p["alternate"], cable_EA=p["cable_EA"], strut_EA=p["strut_EA"])
-
-    def compute(self) -> dict[str, Any]:
-        return {"structure": self.built, "counts": self.built.counts()}
