@@ -36,10 +36,13 @@ height of the next one up are held (otherwise shrinking the geometry would
 Structures that declare an n-fold rotational symmetry (``meta
 ["cyclic_symmetry"]``: order and node map, as the tensegrity generators do)
 are solved on one node per orbit: n times fewer unknowns, and the result
-is exactly symmetric.  Cost grows with length: the correction a long spine
-needs is a smooth profile along its whole length, the slowest direction for
-Gauss-Newton (3 layers: 3 iterations, 30: 6, 100: about 16, 300: more than
-100; see ``bench/formfinding.py``).
+is exactly symmetric.  A generator's ``meta["force_density_hint"]`` (the
+spine's: the force densities that hold its interior in equilibrium) is the
+start, with the missing classes fitted at the out-of-balance nodes; Gauss-
+Newton then moves only the unknowns near those nodes first (an active set
+grown until it converges).  For a balanced spine design that is a local
+correction at the two ends: about 4 iterations at any length (see
+``bench/formfinding.py``).
 
 The final geometry is the null space of E(q) fitted to the Gauss-Newton
 result (when E is positive semi-definite), so both definitions agree; the force densities are then scaled so
@@ -540,6 +543,32 @@ def _initial_class_densities(C: sp.csr_matrix, G: sp.csr_matrix, X: np.ndarray, 
     return t * (np.sign(t @ signs) or 1.0)
 
 
+def _complete_hint(C: sp.csr_matrix, G: sp.csr_matrix, X: np.ndarray, labels: list[str],
+                   hint: Mapping[str, float], signs: np.ndarray) -> np.ndarray:
+    """Start force densities from a generator's hint (``meta["force_density_hint"]``).
+
+    The spine's generator knows the force densities that hold its interior in
+    equilibrium.  Classes the hint leaves out (the end rings) and classes at
+    nodes still out of balance are fitted by least squares with the others
+    held, so only the ends start out of balance and Gauss-Newton corrects
+    them locally.
+    """
+    t = np.array([float(hint.get(c, 0.0)) for c in labels])
+    known = np.array([c in hint for c in labels])
+    A = _equilibrium_matrix(C, X)
+    node_res = np.linalg.norm((A @ (G @ t)).reshape(3, -1), axis=0)
+    scale = np.abs(G @ t).max() * np.abs(X).max()
+    unbalanced = node_res > 1e-9 * scale
+    ends = C.indices.reshape(-1, 2)          # C has exactly two entries per row
+    touches = unbalanced[ends].any(axis=1).astype(float)
+    local = ~known | (np.asarray(G.T @ touches).ravel() > 0)
+    if local.all():
+        return _initial_class_densities(C, G, X, signs)
+    AG = (A @ G).tocsc()
+    t[local] = np.linalg.lstsq(AG[:, local].toarray(), -(AG[:, ~local] @ t[~local]), rcond=None)[0]
+    return t / np.linalg.norm(t)
+
+
 def adaptive_force_density(structure: Structure, *, class_force_densities: Mapping[str, float] | None = None,
                            start: str = "geometry", prestress: float = 1.0, tol: float = 1e-12,
                            max_iterations: int = 100, stage1_iterations: int = 2000) -> AdaptiveResult:
@@ -581,7 +610,11 @@ def adaptive_force_density(structure: Structure, *, class_force_densities: Mappi
                                    "try start: geometry")
     else:
         X = design.copy()
-        t = _initial_class_densities(C, G, X, signs)
+        hint = structure.meta.get("force_density_hint") or {}
+        if hint and set(hint) <= set(labels):
+            t = _complete_hint(C, G, X, labels, hint, signs)
+        else:
+            t = _initial_class_densities(C, G, X, signs)
     red = _cyclic_reduction(structure, X)
     if red is not None:
         X, t, iterations, res = _gauss_newton_reduced(red, G, X, t, tol, max_iterations, C)

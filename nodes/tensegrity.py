@@ -42,24 +42,38 @@ m = 3, the listed case.  h = 2n and s = 2n(m - 2) hold as printed.  Nodes:
 **Other n and m**: the connectivity is valid for any n >= 3 and m >= 2 (m = 2
 is the single prism).  Form-finding (``formfinding.adaptive_force_density``)
 from the default design lands on a super-stable equilibrium for every
-n = 3..7 (odd *and* even) and m = 2..12 and 30 the tests and the scan cover,
-so neither "n odd" nor "m = 3p + 3" is needed for a stable structure; they
-are the paper's design choices.  For n >= 9 the default design does not
-reliably land on a super-stable state (the stability report says so).
+n = 3..9 (odd *and* even) and m = 2..12 and 30 that the tests cover, so
+neither "n odd" nor "m = 3p + 3" is needed for a stable structure: they are
+the paper's design choices (``paper_layers: true`` enforces them).
 
 Design geometry
 ---------------
 Prism k's ring j sits at height ``k * (layer_height - overlap) + j *
-layer_height`` (so with no overlap the middle layers are flat 2n-gons, the
-paper's hexagonal plates), node i of it at angle ``a_k + 2 pi i / n + j *
-tau``.  ``tau`` is the strut's twist; the prism's *twist* in the usual sense
-(the angle from a bottom node to the top node its vertical cable reaches) is
-``tau - 360 / n``.  ``a_{k+1} = a_k + tau + stagger * 360 / n`` places the next
-prism's bottom ring between the top ring's nodes (stagger 0.5 is half-way).
-The defaults (twist 90 - 180/n + 10 degrees, stagger 0.6, no overlap) are an
-initial design close to a super-stable equilibrium (found by a scan; the
-equilibrium twist of a lone prism is 90 - 180/n); form-finding moves the nodes
-to the exact equilibrium.
+layer_height``, node i of it at angle ``a_k + 2 pi i / n + j * tau``.
+``tau`` is the strut's twist; the prism's *twist* in the usual sense (the
+angle from a bottom node to the top node its vertical cable reaches) is
+``tau - 360 / n``.  ``a_{k+1} = a_k + tau + stagger * 360 / n`` places the
+next prism's bottom ring between the top ring's nodes (stagger 0.5 is
+half-way).  With an overlap the saddle 2n-gon zig-zags up and down: a saddle.
+
+The default design is **balanced** (:func:`balanced_design`).  Every such
+design's interior is an exact equilibrium of the infinitely long spine, with
+one force density per member type (:func:`periodic_cell`).  But a finite
+spine is a free body, so the members joining two prisms must carry zero
+resultant axial force and torque, and in general they do not: with no
+overlap the diagonals pull the prisms together and nothing pushes back.
+Such a spine's equilibrium then needs a correction along its whole length:
+a waist that pinches (10 % at 30 layers, 30 % at 100), and a Gauss-Newton
+that needs hundreds of iterations at 300 layers.  The overlap and stagger
+are therefore solved for zero resultant force and torque, at a twist of
+90 - 180/n + 60/n degrees (the lone prism's 90 - 180/n plus a margin that
+keeps every cable in tension; smaller margins are tried where that has no
+solution).  Only the two ends are then out of balance, and form-finding
+corrects them locally: 4 iterations at 3, 30 or 300 layers.  For n = 3 the
+overlap is 14 % of the layer height.  Give ``overlap`` and ``stagger`` to
+override it: that design is form-found too, only not as well.
+The generator hands form-finding the interior's force densities
+(``meta["force_density_hint"]``).
 
 The twisted n-prism
 -------------------
@@ -80,6 +94,7 @@ E = 70 GPa (EA = 1.54 MN).
 """
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any, Sequence
 
@@ -94,6 +109,7 @@ __all__ = ["spine", "prism", "prism_letter", "CABLE_EA", "STRUT_EA", "SpineNode"
 CABLE_EA = material_EA(2e6, diameter=1.5e-3)            # rubber thread, 1.5 mm
 STRUT_EA = material_EA(70e9, diameter=8e-3, inner_diameter=6e-3)  # carbon fibre tube 8/6 mm
 
+# the design when no balanced one exists (or overlap and stagger are given): close to an equilibrium
 DEFAULT_TWIST_EXTRA = 10.0   # degrees added to the lone prism's equilibrium twist
 DEFAULT_STAGGER = 0.6
 
@@ -124,13 +140,106 @@ def _check_common(n: Any, radius: float, height: float, what: str) -> int:
     return int(n)
 
 
-def spine(n: int = 3, m: int = 3, *, radius: float = 0.05, layer_height: float = 0.05, overlap: float = 0.0,
-          twist: float | None = None, stagger: float = DEFAULT_STAGGER, cable_EA: float = CABLE_EA,
-          strut_EA: float = STRUT_EA, paper_layers: bool = False) -> Structure:
+def _cell_matrix(n: int, radius: float, height: float, step: float, tau: float, psi: float) -> np.ndarray:
+    """Equilibrium of an infinitely long spine's periodic cell: 6 x 5, force densities -> imbalance.
+
+    The interior of a long spine repeats one cell (prism k = prism 0 turned by
+    k psi and raised by k step), so force balance at one bottom-ring and one
+    top-ring node is all of its equilibrium.  Columns: vertical, strut,
+    saddle, bottom diagonal, top diagonal force densities; rows: the force on
+    the bottom node, then on the top node.
+    """
+    def at(k: int, i: int, top: bool) -> np.ndarray:
+        a = k * psi + 2 * np.pi * i / n + (tau if top else 0.0)
+        return np.array([radius * np.cos(a), radius * np.sin(a), k * step + (height if top else 0.0)])
+
+    b, t = at(0, 0, False), at(0, 0, True)
+    M = np.zeros((6, 5))
+    M[:3, 0] = at(0, -1, True) - b
+    M[:3, 1] = t - b
+    M[:3, 2] = (at(-1, 0, True) - b) + (at(-1, 1, True) - b)
+    M[:3, 3] = (at(-1, 0, False) - b) + (at(1, 0, False) - b)
+    M[3:, 0] = at(0, 1, False) - t
+    M[3:, 1] = b - t
+    M[3:, 2] = (at(1, 0, False) - t) + (at(1, -1, False) - t)
+    M[3:, 4] = (at(-1, 0, True) - t) + (at(1, 0, True) - t)
+    return M
+
+
+def periodic_cell(n: int, radius: float, height: float, step: float, tau: float, psi: float) -> dict[str, float]:
+    """The force densities that hold a long spine's interior in equilibrium, and what they carry.
+
+    Returns the five force densities (saddle = 1), the relative imbalance
+    left (0 when the design's interior is an exact equilibrium, as it is for
+    the spine's designs) and the resultant axial force and torque that the
+    members joining two consecutive prisms carry through a cross-section.  A
+    finite spine is a free body: every cross-section must carry zero force and
+    torque, so only a design whose interior carries none can keep its
+    interior uniform; any other needs a correction spread over its whole
+    length (the slow, pinched equilibria of long spines).
+    """
+    M = _cell_matrix(n, radius, height, step, tau, psi)
+    rest = [0, 1, 3, 4]
+    q4, *_ = np.linalg.lstsq(M[:, rest], -M[:, 2], rcond=None)
+    q = np.insert(q4, 2, 1.0)
+    lo_b, lo_t = np.array([radius, 0.0, 0.0]), np.array([radius * math.cos(tau), radius * math.sin(tau), height])
+
+    def at(k: int, i: int, top: bool) -> np.ndarray:
+        a = k * psi + 2 * np.pi * i / n + (tau if top else 0.0)
+        return np.array([radius * np.cos(a), radius * np.sin(a), k * step + (height if top else 0.0)])
+
+    # members from prism 0 to prism 1 (one orbit each): two saddles, a bottom and a top diagonal
+    crossing = [(lo_t, at(1, 0, False), q[2]), (at(0, 1, True), at(1, 0, False), q[2]),
+                (lo_b, at(1, 0, False), q[3]), (lo_t, at(1, 0, True), q[4])]
+    force = sum(qq * (b - a) for a, b, qq in crossing)
+    torque = sum(qq * np.cross(a, b - a) for a, b, qq in crossing)
+    names = ("vertical", "strut", "saddle", "diagonal_bottom", "diagonal_top")
+    out: dict[str, float] = dict(zip(names, map(float, q)))
+    out["imbalance"] = float(np.abs(M @ q).max() / radius)
+    out["axial_force"] = float(n * force[2])
+    out["torque"] = float(n * torque[2])
+    return out
+
+
+def balanced_design(n: int, radius: float, layer_height: float, twist: float) -> tuple[float, float] | None:
+    """Overlap and stagger for which a long spine's interior carries no force or torque (see periodic_cell).
+
+    Solved with scipy's ``fsolve`` from a few starts; only designs with every
+    cable in tension and every strut in compression count; the smallest
+    overlap wins.  None when there is none (n >= 7 for most twists).
+    """
+    from scipy.optimize import fsolve
+
+    tau = math.radians(twist) + 2 * math.pi / n
+
+    def resultants(v: np.ndarray) -> list[float]:
+        cell = periodic_cell(n, radius, layer_height, layer_height - v[0], tau, tau + v[1] * 2 * math.pi / n)
+        return [cell["axial_force"] / radius, cell["torque"] / radius ** 2]
+
+    best: tuple[float, float] | None = None
+    for o0 in (0.02, 0.08, 0.16, 0.3):
+        for st0 in (0.3, 0.45, 0.6, 0.75, 0.9):
+            sol, _, ok, _ = fsolve(resultants, (o0 * layer_height, st0), full_output=True)
+            o, st = float(sol[0]), float(sol[1])
+            if ok != 1 or not (0 <= o < 0.5 * layer_height and 0 < st < 1):
+                continue
+            cell = periodic_cell(n, radius, layer_height, layer_height - o, tau, tau + st * 2 * math.pi / n)
+            signs = (cell["vertical"] > 0 and cell["strut"] < 0 and cell["diagonal_bottom"] > 0
+                     and cell["diagonal_top"] > 0)
+            if signs and cell["imbalance"] < 1e-12 and (best is None or o < best[0]):
+                best = (o, st)
+    return best
+
+
+def spine(n: int = 3, m: int = 3, *, radius: float = 0.05, layer_height: float = 0.05,
+          overlap: float | None = None, twist: float | None = None, stagger: float | None = None,
+          cable_EA: float = CABLE_EA, strut_EA: float = STRUT_EA, paper_layers: bool = False) -> Structure:
     """The paper's multi-layer tensegrity spine: n-fold, m layers (m - 1 prisms).
 
-    Lengths in metres, twist in degrees (default 90 - 180/n + 10), EA in
-    newtons.  ``paper_layers`` enforces the paper's rule m = 3p + 3 and n odd.
+    Lengths in metres, twist in degrees, EA in newtons.  By default the
+    twist is 90 - 180/n + 60/n degrees and the overlap and stagger are those
+    of :func:`balanced_design` (see the module docstring).
+    ``paper_layers`` enforces the paper's rule m = 3p + 3 and n odd.
 
     >>> s = spine(3, 3)
     >>> s.counts()
@@ -148,11 +257,13 @@ def spine(n: int = 3, m: int = 3, *, radius: float = 0.05, layer_height: float =
                              "set paper_layers: false for any m >= 2")
         if n % 2 == 0:
             raise ValueError(f"n = {n} is not allowed by the paper (n odd >= 3); set paper_layers: false")
-    if not 0 <= overlap < layer_height:
+    if overlap is not None and not 0 <= overlap < layer_height:
         raise ValueError(f"overlap must be in [0, layer_height) = [0, {layer_height}), got {overlap}")
+    if stagger is not None and not 0 < stagger < 1:
+        raise ValueError(f"stagger must be in (0, 1) (a fraction of 360/n), got {stagger}")
     if cable_EA <= 0 or strut_EA <= 0:
         raise ValueError(f"EA must be positive, got cable_EA={cable_EA}, strut_EA={strut_EA}")
-    twist = 90.0 - 180.0 / n + DEFAULT_TWIST_EXTRA if twist is None else float(twist)
+    twist, overlap, stagger, balanced = _design(n, radius, layer_height, twist, overlap, stagger)
     tau = math.radians(twist) + 2 * math.pi / n   # strut twist: bottom i -> top i
     prisms = m - 1
     letters = [prism_letter(k) for k in range(prisms)]
@@ -203,6 +314,16 @@ def spine(n: int = 3, m: int = 3, *, radius: float = 0.05, layer_height: float =
     mem = np.concatenate(members)
     kinds = ["strut" if g == "strut" else "cable" for g in groups]
     ea = np.where(np.array(kinds) == "strut", strut_EA, cable_EA)
+    # the force densities that hold the design's interior in equilibrium start form-finding, so
+    # only the ends need correcting (locally, when the design is balanced)
+    cell = periodic_cell(n, radius, layer_height, layer_height - overlap, tau, tau + stagger * 2 * math.pi / n)
+    hint: dict[str, float] = {}
+    if cell["imbalance"] < 1e-9:
+        for c, g in zip(classes, groups):
+            if g == "diagonal":
+                hint[c] = cell["diagonal_" + c.rsplit(":", 1)[1]]
+            elif g != "horizontal":
+                hint[c] = cell[g]
     fixed = np.zeros(len(positions), bool)
     fixed[node(0, i, 0)] = True
     plates = [("base", tuple(int(x) for x in node(0, i, 0)))]
@@ -212,10 +333,37 @@ def spine(n: int = 3, m: int = 3, *, radius: float = 0.05, layer_height: float =
     plates.append(("top", tuple(int(x) for x in node(last, i, 1))))
     rotate = (k_ * 2 * n + j_ * n + (i_ + 1) % n).tolist()     # node map of one 360/n rotation
     meta = dict(generator="tensegrity.spine", cyclic_symmetry={"order": n, "node_map": rotate}, n=n, m=m, radius=radius, layer_height=layer_height,
-                overlap=overlap, twist=twist, stagger=stagger, prisms=prisms,
+                overlap=overlap, twist=twist, stagger=stagger, balanced=balanced, prisms=prisms,
+                force_density_hint=hint,
                 end_plate=[names[x] for x in node(last, i, 1)], base_plate=[names[x] for x in node(0, i, 0)])
     return Structure(positions=positions, members=mem, names=names, kinds=kinds, groups=groups, classes=classes,
                      EA=ea, fixed=fixed, plates=plates, meta=meta)
+
+
+@functools.lru_cache(maxsize=256)
+def _balanced_cached(n: int, radius: float, layer_height: float, twist: float) -> tuple[float, float] | None:
+    return balanced_design(n, radius, layer_height, twist)
+
+
+def _design(n: int, radius: float, layer_height: float, twist: float | None, overlap: float | None,
+            stagger: float | None) -> tuple[float, float, float, bool]:
+    """Fill in the defaults: (twist, overlap, stagger, balanced)."""
+    if overlap is not None and stagger is not None:
+        tw = 90.0 - 180.0 / n + DEFAULT_TWIST_EXTRA if twist is None else float(twist)
+        return tw, float(overlap), float(stagger), False
+    # the default twist, or the given one; without a balanced design at the default, smaller extras
+    extras = [60.0 / n - d for d in range(0, int(60.0 / n))] if twist is None else [float(twist) - 90 + 180.0 / n]
+    for extra in extras:
+        tw = 90.0 - 180.0 / n + extra
+        found = _balanced_cached(n, radius, layer_height, tw)
+        if found is not None:
+            o, st = found
+            if overlap is None and stagger is None:
+                return tw, o, st, True
+            break
+    tw = 90.0 - 180.0 / n + (DEFAULT_TWIST_EXTRA if twist is None else float(twist) - 90 + 180.0 / n)
+    return (tw, 0.0 if overlap is None else float(overlap), DEFAULT_STAGGER if stagger is None else float(stagger),
+            False)
 
 
 def prism(n: int = 3, stages: int = 1, *, radius: float = 0.05, height: float = 0.08, twist: float | None = None,
@@ -276,6 +424,12 @@ def prism(n: int = 3, stages: int = 1, *, radius: float = 0.05, height: float = 
                      EA=ea, fixed=fixed, plates=plates, meta=meta)
 
 
+def _number(value: Any, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name} must be a number or 'auto', got {value!r}")
+    return float(value)
+
+
 class _Generator(Node):
     """A node that builds its structure once, from its params (so bad params fail at load)."""
 
@@ -293,9 +447,10 @@ class SpineNode(_Generator):
     m = Param(3, type=int, doc="layers: m - 1 stacked prisms (the paper: 3, 6, 9, ...; any m >= 2)")
     radius = Param(0.05, type=float, unit="m", doc="ring radius")
     layer_height = Param(0.05, type=float, unit="m", doc="height of each prism")
-    overlap = Param(0.0, type=float, unit="m", doc="how far each prism's bottom ring sits below the previous top ring")
-    twist = Param(0.0, type=float, unit="deg", doc="design twist of each prism (0: 90 - 180/n + 10)")
-    stagger = Param(DEFAULT_STAGGER, type=float, doc="rotation between consecutive prisms, in units of 360/n")
+    overlap = Param("auto", doc="m: how far each prism's bottom ring sits below the previous top ring "
+                                "('auto': the balanced design)")
+    twist = Param(0.0, type=float, unit="deg", doc="design twist of each prism (0: 90 - 180/n + 60/n)")
+    stagger = Param("auto", doc="rotation between consecutive prisms, in units of 360/n ('auto': balanced)")
     cable_EA = Param(CABLE_EA, type=float, unit="N", doc="axial stiffness of the cables")
     strut_EA = Param(STRUT_EA, type=float, unit="N", doc="axial stiffness of the struts")
     paper_layers = Param(False, type=bool, doc="enforce the paper's rules: m = 3p + 3 and n odd")
@@ -305,8 +460,9 @@ class SpineNode(_Generator):
     def setup(self) -> None:
         p = self.params
         # built once: the params are the only inputs, so errors show at load time
-        self.built = spine(p["n"], p["m"], radius=p["radius"], layer_height=p["layer_height"], overlap=p["overlap"],
-                           twist=p["twist"] or None, stagger=p["stagger"], cable_EA=p["cable_EA"],
+        auto = {k: None if p[k] == "auto" else _number(p[k], k) for k in ("overlap", "stagger")}
+        self.built = spine(p["n"], p["m"], radius=p["radius"], layer_height=p["layer_height"], overlap=auto["overlap"],
+                           twist=p["twist"] or None, stagger=auto["stagger"], cable_EA=p["cable_EA"],
                            strut_EA=p["strut_EA"], paper_layers=p["paper_layers"])
 
 

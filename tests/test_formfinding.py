@@ -71,8 +71,7 @@ def test_prism_is_super_stable_with_one_self_stress_and_n_minus_2_mechanisms():
 
 
 # ------------------------------------------------------------------ the spine
-SUPER_STABLE = [(3, m) for m in (2, 3, 4, 5, 6, 9, 12)] + [(4, m) for m in (3, 6, 9)] + \
-               [(5, m) for m in (3, 6, 9, 12)] + [(6, 3), (6, 6), (7, 3), (7, 4)]
+SUPER_STABLE = [(n, m) for n in (3, 4, 5, 6, 7, 9) for m in (2, 3, 4, 5, 6, 9, 12)]
 
 
 @pytest.mark.parametrize("n,m", SUPER_STABLE)
@@ -87,10 +86,60 @@ def test_spine_form_finds_super_stable(n, m):
 
 
 @pytest.mark.slow
-def test_thirty_layer_spine_is_super_stable():
-    res = adaptive_force_density(spine(3, 30))
+@pytest.mark.parametrize("n", [3, 5, 7])
+def test_thirty_layer_spines_are_super_stable(n):
+    res = adaptive_force_density(spine(n, 30))
     rep = stability(res.structure.replace(fixed=np.zeros(res.structure.node_count, bool)))
     assert rep.super_stable, str(rep)
+
+
+def section_resultant(structure: Structure, q: np.ndarray, below: np.ndarray) -> tuple[np.ndarray, float]:
+    """Force and torque about the axis that the members leaving the node set ``below`` carry."""
+    a, b = structure.members[:, 0], structure.members[:, 1]
+    cut = below[a] != below[b]
+    inner = np.where(below[a[cut]], a[cut], b[cut])
+    outer = np.where(below[a[cut]], b[cut], a[cut])
+    X = structure.positions
+    f = q[cut][:, None] * (X[outer] - X[inner])
+    return f.sum(0), float(np.cross(X[inner], f)[:, 2].sum())
+
+
+@pytest.mark.parametrize("n", [3, 4, 5, 7])
+def test_default_design_interior_is_balanced(n):
+    # the generator's interior force densities balance every interior node of the design, and the members
+    # between two middle prisms carry no resultant force or torque: a finite spine can keep it uniform
+    s = spine(n, 8)
+    hint = s.meta["force_density_hint"]
+    q = np.array([hint.get(c, np.nan) for c in s.classes])
+    interior = np.array([not (g == "horizontal") for g in s.groups])
+    node_of_prism = np.arange(s.node_count) // (2 * n)
+    A_ok = np.isfinite(q)
+    X = s.positions
+    net = np.zeros_like(X)
+    members = s.members[A_ok]
+    f = q[A_ok][:, None] * (X[members[:, 1]] - X[members[:, 0]])
+    np.add.at(net, members[:, 0], f)
+    np.add.at(net, members[:, 1], -f)
+    middle = (node_of_prism >= 1) & (node_of_prism <= 5)
+    assert np.abs(net[middle]).max() < 1e-12 * np.abs(f).max()
+    force, torque = section_resultant(s, np.where(interior, q, 0.0), node_of_prism <= 3)
+    scale = np.abs(f).max()          # fsolve's tolerance: about 1e-10 of a member force
+    assert np.abs(force).max() < 1e-8 * scale and abs(torque) < 1e-8 * scale * 0.05
+
+
+def test_long_spine_stays_uniform_in_the_middle():
+    # local end corrections only: the middle prisms keep the design's radius and step
+    s = spine(3, 40)
+    X = adaptive_force_density(s).structure.positions
+    r = np.linalg.norm(X[:, :2], axis=1).reshape(-1, 2, 3)    # (prism, ring, node)
+    assert np.ptp(r[10:30]) < 1e-6 * 0.05
+
+
+def test_unbalanced_design_still_form_finds():
+    s = spine(3, 4, overlap=0.0, stagger=0.6)
+    assert not s.meta["balanced"]
+    rep = stability(adaptive_force_density(s).structure.replace(fixed=np.zeros(s.node_count, bool)))
+    assert rep.super_stable
 
 
 def test_spine_equilibrium_keeps_symmetry_and_base():
