@@ -9,6 +9,10 @@
     flowgraph describe TYPE [--json]              one node type in full
     flowgraph dot FILE [--mermaid]                the graph as Graphviz DOT or Mermaid
     flowgraph schema                              the JSON Schema of graph files
+    flowgraph COMMAND ...                         a plugin's command (entry points "flowgraph.commands")
+
+``run --device X`` sets the param ``device`` of every node that has one (the
+serial nodes: ``mock``, ``sim`` or a port such as ``/dev/ttyACM0``).
 
 Exit codes: 0 success; 1 a node ended in error (run) or the file is invalid
 (validate); 2 the command could not start (bad file, bad arguments).
@@ -91,10 +95,27 @@ def _log_problems(graph: Graph, seen: dict[str, tuple]) -> None:
             print(f"warning: node {nid!r} ({rn.spec.type}): {w}", file=sys.stderr)
 
 
+def _apply_device(spec: Any, registry: Registry, device: str) -> None:
+    """``--device X``: set the param ``device`` of every node whose type has one (before any node is built)."""
+    hits = []
+    for ns in spec.nodes.values():
+        try:
+            node_type = registry.get(ns.type)
+        except FlowgraphError:
+            continue    # reported by the graph's own checks
+        if "device" in node_type.params:
+            ns.params["device"] = device
+            hits.append(ns.id)
+    if not hits:
+        raise FlowgraphError(f"--device {device}: no node in {spec.path or 'the graph'} has a 'device' param")
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     registry = _registry(args)
     settings = _parse_set(args.set or [])
     spec = read_graph(args.file)
+    if args.device is not None:
+        _apply_device(spec, registry, args.device)
     graph = Graph(spec, registry)
     try:
         for target, value in settings:
@@ -369,6 +390,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--profile", action="store_true",
                    help="time every node; print the slowest at the end (in --json: a 'profile' list)")
     r.add_argument("-q", "--quiet", action="store_true", help="no node logs or run summary on stderr")
+    r.add_argument("--device", metavar="DEVICE",
+                   help="set the 'device' param of every node that has one (e.g. mock, sim, /dev/ttyACM0)")
     with_nodes(r)
     r.set_defaults(func=cmd_run)
 
@@ -400,8 +423,31 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+COMMAND_GROUP = "flowgraph.commands"
+BUILTIN_COMMANDS = ("run", "validate", "nodes", "describe", "dot", "schema")
+
+
+def plugin_commands() -> dict[str, Any]:
+    """Extra subcommands from installed distributions: entry points ``name = "module:function"``.
+
+    ``function(argv: list[str]) -> int`` gets the arguments after the command
+    name (the node library's ``flowgraph mock-board`` is one).
+    """
+    from importlib import metadata
+
+    return {ep.name: ep for ep in metadata.entry_points(group=COMMAND_GROUP)}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
+    if argv and not argv[0].startswith("-") and argv[0] not in BUILTIN_COMMANDS:
+        extra = plugin_commands()
+        if argv[0] in extra:
+            return int(extra[argv[0]].load()(argv[1:]) or 0)
+    extra_names = sorted(plugin_commands())
+    if extra_names:
+        parser.epilog = "more commands from plugins: " + ", ".join(extra_names)
     args = parser.parse_args(argv)
     quiet = getattr(args, "quiet", False)
     handler = logging.StreamHandler(sys.stderr)

@@ -1062,3 +1062,60 @@ def test_run_profile_in_json(capsys):
     data = json.loads(out)
     assert {r["node"]: r["runs"] for r in data["profile"]} == {"a": 1, "b": 1, "acc": 2}
     assert set(data["profile"][0]) == {"node", "type", "runs", "total_s", "mean_us"}
+
+
+# ------------------------------------------------------------------ --device and plugin commands
+DEVICE_NODES = '''
+from flowgraph.node import Node, Output, Param
+
+
+class Port(Node):
+    """A node with a device param."""
+    type_name = "dev.port"
+    device = Param("none", type=str)
+    name = Output(type=str)
+
+    def compute(self):
+        return self.params["device"]
+'''
+
+
+def test_run_device_sets_every_device_param(capsys, tmp_path):
+    (tmp_path / "dev_nodes.py").write_text(DEVICE_NODES)
+    (tmp_path / "g.yaml").write_text(textwrap.dedent("""
+        flowgraph: 1
+        nodes:
+          a: {type: dev.port}
+          b: {type: dev.port, params: {device: other}}
+          c: {type: core.value, params: {value: 1}}
+        outputs: {a: a.name, b: b.name}
+    """))
+    assert main(["run", str(tmp_path / "g.yaml"), "--nodes", str(tmp_path / "dev_nodes.py"),
+                 "--device", "/dev/ttyACM0"]) == 0
+    out = capsys.readouterr().out
+    assert "a = /dev/ttyACM0" in out and "b = /dev/ttyACM0" in out
+
+
+def test_run_device_without_any_device_node_is_an_error(capsys):
+    assert main(["run", HELLO, "--device", "mock"]) == 2
+    assert "no node in" in capsys.readouterr().err
+
+
+def test_plugin_commands_dispatch(monkeypatch, capsys):
+    import flowgraph.cli as cli
+
+    calls = []
+
+    class EntryPoint:
+        name = "hello-plugin"
+
+        def load(self):
+            return lambda argv: calls.append(argv) or 3
+
+    monkeypatch.setattr(cli, "plugin_commands", lambda: {"hello-plugin": EntryPoint()})
+    assert main(["hello-plugin", "--x", "1"]) == 3
+    assert calls == [["--x", "1"]]
+    # a built-in command is never shadowed, and unknown names still fail like argparse does
+    assert main(["schema"]) == 0
+    with pytest.raises(SystemExit):
+        main(["no-such-command"])
