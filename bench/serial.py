@@ -1,0 +1,102 @@
+"""Serial link benchmark: round-trip latency of pings and sustained command rate of targets.
+
+Run:  python bench/serial.py [--device sim|mock|PORT] [--pings N] [--seconds S]
+
+Default device: ``sim`` (the real firmware in the AVR emulator) when it can be built here, else
+``mock`` (the pure-Python board, with a note).  Measured through the same ``Link`` the nodes use:
+
+* latency: ``P`` pings one at a time (one in flight); median and p99 of the ack round trip.
+  Target: median at most 5 ms.
+* command rate: ``T`` commands pipelined under character-counting flow control (at most 64
+  unacknowledged bytes) for a few seconds; acknowledged commands per second.  Target: >= 200/s.
+
+Beside each, the physical limit of 115200 baud 8N1 (11520 bytes/s) for the line lengths used:
+a ping round trip cannot be shorter than (command + reply bytes) / 11520 s, and the command rate
+cannot exceed 11520 / (command bytes) per second (the reply travels the other way, full duplex).
+A pty does not pace bytes at the baud rate (the emulator's UART does), so a mock can beat it.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+# this file is named serial.py: keep its folder off the path so that "import serial" finds pyserial
+_HERE = Path(__file__).resolve().parent
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
+sys.path.insert(0, str(_HERE.parent))
+
+from nodes import _link  # noqa: E402
+from nodes import _serialproto as sp  # noqa: E402
+
+BYTES_PER_S = sp.BAUDRATE / 10   # 8N1: 10 bits per byte
+TARGET_MEDIAN_MS = 5.0
+TARGET_RATE = 200.0
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--device", default=None, help="sim, mock or a port (default: sim if it can be built, else mock)")
+    ap.add_argument("--pings", type=int, default=500)
+    ap.add_argument("--seconds", type=float, default=2.0, help="duration of the command-rate run")
+    args = ap.parse_args(argv)
+    device = args.device
+    if device is None:
+        why = _link.sim_missing()
+        device = "sim" if why is None else "mock"
+        if why:
+            print(f"note: the emulated board is not available ({why}); using the mock board, whose pty is not "
+                  f"paced at the baud rate")
+    link = _link.open_link(device, watchdog_ms=1000)
+    try:
+        if not link.wait_connected(15.0):
+            print(f"could not connect to {device}: {link.state} {link.last_error}")
+            return 2
+        print(f"device {device}: {link.board_info}")
+        for _ in range(20):                       # warm up
+            link.ping()
+        rtts = []
+        for _ in range(args.pings):
+            rtts.append(link.ping(timeout=2.0))
+        rtts.sort()
+        median, p99 = rtts[len(rtts) // 2], rtts[min(len(rtts) - 1, int(0.99 * len(rtts)))]
+        ping_bytes = len(sp.command(1234, "P")) + len(sp.ok_line(1234))
+        ping_floor = ping_bytes / BYTES_PER_S
+        print(f"ping round trip ({args.pings} pings, {ping_bytes} bytes per round trip): "
+              f"median {median * 1e3:.2f} ms, p99 {p99 * 1e3:.2f} ms; 115200-baud floor {ping_floor * 1e3:.2f} ms "
+              f"-> {'PASS' if median * 1e3 <= TARGET_MEDIAN_MS else 'MISS'} (target median <= {TARGET_MEDIAN_MS:g} ms)")
+
+        # sustained T commands, pipelined under the 64-byte character-counting budget
+        before = link.counters["acked"]
+        window: list = []
+        k = 0
+        t0 = time.perf_counter()
+        end = t0 + args.seconds
+        while time.perf_counter() < end:
+            window = [p for p in window if not p.done.is_set()]
+            if len(window) < 4:
+                k += 1
+                window.append(link.request("T", k % 1000, -(k % 1000), (k * 3) % 1000))
+            else:
+                window[0].done.wait(0.5)
+        for p in window:
+            p.done.wait(2.0)
+        took = time.perf_counter() - t0
+        acked = link.counters["acked"] - before
+        rate = acked / took
+        cmd_bytes = len(sp.command(1234, "T", 999, -999, 999))
+        limit = BYTES_PER_S / cmd_bytes
+        print(f"T command rate ({acked} acked in {took:.2f} s, {cmd_bytes}-byte commands): {rate:.0f} commands/s; "
+              f"115200-baud limit {limit:.0f} commands/s "
+              f"-> {'PASS' if rate >= TARGET_RATE else 'MISS'} (target >= {TARGET_RATE:g}/s)")
+        c = link.counters
+        print(f"counters: retries {c['retries']}, timeouts {c['timeouts']}, checksum errors {c['checksum_errors']}, "
+              f"malformed {c['malformed']}, peak unacknowledged bytes {link.peak_budget}")
+    finally:
+        link.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

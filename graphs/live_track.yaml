@@ -1,0 +1,60 @@
+# The live loop: keep the end effector's IR sensor at a set distance from a target (a plate above).
+#   sensor.in (distance, positions) -> proportional-integral bend control -> tendon dL (constant
+#   curvature: dL_i = -bend * r_t * cos(phi_i)) -> winder steps -> serial.out (targets, latest wins),
+#   a status line every half second and a CSV time series in out/live_track.csv.
+#   flowgraph run graphs/live_track.yaml --device mock        (in-process mock board on a pty)
+#   flowgraph run graphs/live_track.yaml --device sim         (the firmware in the AVR emulator)
+#   flowgraph run graphs/live_track.yaml --device /dev/ttyACM0 --ticks 0
+# Winder convention (as the mock board's): a positive step pays tendon out,
+#   theta = dL / r_w, steps = theta / (2 pi) * steps_per_rev * microsteps.
+# Until the kinematics/IK nodes land, the bend is mapped to tendon lengths directly here.
+flowgraph: 1
+name: live_track
+description: sensor.in -> keep a set distance by bending -> winder steps -> serial.out, with status and CSV log.
+nodes:
+  sense:
+    type: sensor.in
+    params: {device: mock, period_ms: 20, stale_after: 0.1}
+  clock: {type: core.timer}
+  bend:
+    type: core.expression
+    doc: >
+      integral control of the bend angle (rad): the distance to the plate grows with the bend;
+      a stale or out-of-range reading holds the bend
+    params:
+      expr: "clip(b + gain * (setpoint - (d if (d > 0 and not stale) else setpoint)), 0, max_bend)"
+      setpoint: 0.32
+      gain: 0.5
+      max_bend: 0.6
+    in: {d: sense.distance, stale: sense.stale, b: {from: bend.result, delay: 1, initial: 0.0}}
+  dL:
+    type: core.expression
+    doc: tendon length changes (m) for a bend toward tendon 0 (tendons at 0, 120, 240 deg)
+    params: {expr: "-b * r_t * cos([0, 2 * pi / 3, 4 * pi / 3])", r_t: 0.05}
+    in: {b: bend.result}
+  steps:
+    type: core.expression
+    doc: winder steps from tendon length changes
+    params: {expr: "round(dL / r_w / (2 * pi) * steps_per_rev * microsteps)", r_w: 0.01, steps_per_rev: 200, microsteps: 16}
+    in: {dL: dL.result}
+  out:
+    type: serial.out
+    params: {device: mock, watchdog_ms: 1000}
+    in: {steps: steps.result}
+  status_row:
+    type: core.expression
+    doc: "[acked commands/s, latency us, errors, distance mm], refreshed every 25 ticks"
+    params: {expr: "[round(r, 1), round(lat * 1e6, 0), err, round(d * 1000, 0)] if n % 25 == 1 else prev"}
+    in: {r: out.rate, lat: out.latency, err: out.errors, d: sense.distance, n: clock.ticks,
+         prev: {from: status_row.result, delay: 1, initial: 0}}
+  status: {type: core.print, params: {label: "link [rate/s, latency us, errors, distance mm]"}, in: {value: status_row.result}}
+  row:
+    type: core.expression
+    params: {expr: "[t, p[0], p[1], p[2], b, sp, d, lat]", sp: 0.32}
+    in: {t: clock.elapsed, p: sense.positions, b: bend.result, d: sense.distance, lat: out.latency}
+  log:
+    type: core.csv_write
+    params: {path: out/live_track.csv, header: [t, p0, p1, p2, bend, setpoint, distance, latency], overwrite: true}
+    in: {values: row.result}
+outputs: {distance: sense.distance, bend: bend.result, steps: steps.result, state: out.state, errors: out.errors, rows: log.rows}
+run: {ticks: 100, rate: 50}

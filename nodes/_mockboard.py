@@ -1,0 +1,638 @@
+"""A pure-Python mock of the flowgraph board, speaking ``firmware/PROTOCOL.md`` over a pseudo-terminal.
+
+The board runs in a thread (:class:`MockBoard`, ``start()`` / ``stop()``) or as a command
+(``flowgraph mock-board``, :func:`main`).  The host opens :attr:`MockBoard.path` (the pty's slave,
+in raw mode) with pyserial exactly as it opens a real board, so one code path serves all.
+
+Model
+-----
+- **Motors**: three axes, each approaching its target with a trapezoidal profile (velocity toward
+  the target limited by ``max speed``, by ``accel`` and by the braking distance
+  ``sqrt(2 accel |d|)``), clamped to the travel limits; defaults as in the protocol
+  (-20000..20000 steps, 4000 steps/s, 20000 steps/s^2).  ``S`` and the watchdog decelerate to rest
+  and hold; ``!`` stops at once and latches until ``X``.
+- **Tendons** (the same convention as ``graphs/live_track.yaml``): a positive step pays tendon
+  out; ``dL_i = steps_i / (steps_per_rev * microsteps) * 2 pi * winder_radius`` (defaults 200
+  steps/rev, 16 microsteps, 10 mm winder radius).
+- **End effector**: a constant-curvature arm (Webster and Jones 2010) of rest length ``length``
+  (0.15 m) with three tendons at radius ``tendon_radius`` (0.05 m) and angles 0, 120, 240 deg.
+  With ``dL`` the tendon length changes and ``m`` their mean, the bend is
+  ``theta d (cos phi, sin phi) = -(2/3) sum_i (dL_i - m) (cos phi_i, sin phi_i)`` (the arm bends
+  toward the shortened tendon) and the arc length is ``length + m``.  The tip lies at
+  ``(r (1 - cos theta) cos phi, r (1 - cos theta) sin phi, r sin theta)`` with ``r = s / theta``;
+  the sensor looks along the tip tangent ``(sin theta cos phi, sin theta sin phi, cos theta)``.
+- **IR sensor**: a ray from the tip along the tangent against the obstacle meshes (trimesh's
+  ray query when it works here, else a vectorised Moller-Trumbore in numpy); reported in mm
+  when the hit is within 0.10..0.80 m (the Sharp sensor's range), else 0.  Default obstacle: a
+  1 m square plate 0.45 m above the base.
+- **Temperature**: ``temperature`` (degC), or an obstacle's own temperature when the ray hits it
+  (a warm target in view).
+
+Fault injection (for tests): ``drop_rate`` / ``corrupt_rate`` (random, per byte received),
+:meth:`MockBoard.corrupt_next_commands`, :meth:`MockBoard.corrupt_next_replies`,
+:meth:`MockBoard.send_garbage`, :meth:`MockBoard.unplug` / :meth:`MockBoard.replug` (the pty
+vanishes; a replug creates a new pty at a *new* path, so hosts resolve the path again through
+:attr:`MockBoard.path`; ``None`` while unplugged).  A replug resets the protocol session (banner,
+handshake needed, reports off, watchdog default) but keeps the motor positions.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import random
+import select
+import signal
+import termios
+import threading
+import time
+import tty
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+
+from . import _serialproto as sp
+
+__all__ = ["MockBoard", "Axis", "Kinematics", "raycast", "main"]
+
+FW_VERSION = "1.0.0-mock"
+
+
+@dataclass
+class Axis:
+    """One stepper axis: position and velocity (floats), target and limits (steps, steps/s, steps/s^2)."""
+
+    lo: int = -20000
+    hi: int = 20000
+    max_speed: float = 4000.0
+    accel: float = 20000.0
+    pos: float = 0.0
+    vel: float = 0.0
+    target: int = 0
+
+    @property
+    def steps(self) -> int:
+        return int(round(self.pos))
+
+    @property
+    def moving(self) -> bool:
+        return self.vel != 0.0 or self.steps != self.target
+
+    def clamp(self, value: int) -> tuple[int, bool]:
+        v = min(max(value, self.lo), self.hi)
+        return v, v != value
+
+    def stop_target(self) -> int:
+        """Where a deceleration at ``accel`` from the current velocity comes to rest."""
+        d = self.vel * self.vel / (2 * self.accel) if self.accel > 0 else 0.0
+        return int(round(self.pos + math.copysign(d, self.vel)))
+
+    def update(self, dt: float) -> None:
+        """Advance by ``dt``: accelerate toward the target, brake so as to stop on it (no overshoot).
+
+        The braking speed is the discrete one: from ``k a dt`` the axis stops after
+        ``a dt^2 k (k + 1) / 2``, so ``k = (sqrt(8 |d| / (a dt^2) + 1) - 1) / 2`` for a distance ``d``.
+        """
+        if dt <= 0:
+            return
+        d = self.target - self.pos
+        adt = self.accel * dt
+        if abs(d) < 0.5 and abs(self.vel) <= adt:
+            self.pos, self.vel = float(self.target), 0.0
+            return
+        k = (math.sqrt(8 * abs(d) / (adt * dt) + 1) - 1) / 2
+        want = math.copysign(min(self.max_speed, k * adt), d)
+        self.vel += max(-adt, min(adt, want - self.vel))
+        step = self.vel * dt
+        if abs(step) >= abs(d) and (step > 0) == (d > 0):   # arrives within this update
+            self.pos = float(self.target)
+            if abs(self.vel) <= 2 * adt:      # the last braking step lands on the target
+                self.vel = 0.0
+        else:
+            self.pos += step
+
+
+@dataclass
+class Kinematics:
+    """Steps -> tendon length changes -> constant-curvature tip pose (see the module docstring)."""
+
+    length: float = 0.15
+    tendon_radius: float = 0.05
+    winder_radius: float = 0.01
+    steps_per_rev: int = 200
+    microsteps: int = 16
+    angles: tuple[float, ...] = (0.0, 2 * math.pi / 3, 4 * math.pi / 3)
+
+    def tendon_dL(self, steps: Sequence[float]) -> np.ndarray:
+        return np.asarray(steps, float) / (self.steps_per_rev * self.microsteps) * 2 * math.pi * self.winder_radius
+
+    def tip(self, steps: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+        """Tip position and unit direction (base frame, metres) for axis positions in steps.
+
+        >>> p, d = Kinematics().tip([0, 0, 0])
+        >>> p.round(3).tolist(), d.tolist()
+        ([0.0, 0.0, 0.15], [0.0, 0.0, 1.0])
+        """
+        dL = self.tendon_dL(steps)
+        m = dL.mean()
+        c = np.cos(self.angles)
+        s = np.sin(self.angles)
+        bx = -(2.0 / 3.0) * float(np.dot(dL - m, c)) / self.tendon_radius
+        by = -(2.0 / 3.0) * float(np.dot(dL - m, s)) / self.tendon_radius
+        theta, phi = math.hypot(bx, by), math.atan2(by, bx)
+        arc = max(self.length + m, 1e-6)
+        if theta < 1e-9:
+            return np.array([0.0, 0.0, arc]), np.array([0.0, 0.0, 1.0])
+        r = arc / theta
+        x = r * (1 - math.cos(theta))
+        pos = np.array([x * math.cos(phi), x * math.sin(phi), r * math.sin(theta)])
+        direction = np.array([math.sin(theta) * math.cos(phi), math.sin(theta) * math.sin(phi), math.cos(theta)])
+        return pos, direction
+
+
+def _moller_trumbore(tris: np.ndarray, origin: np.ndarray, direction: np.ndarray) -> float:
+    """Distance along a ray to the nearest triangle (inf if none); tris is (n, 3, 3)."""
+    v0, v1, v2 = tris[:, 0], tris[:, 1], tris[:, 2]
+    e1, e2 = v1 - v0, v2 - v0
+    p = np.cross(direction, e2)
+    det = np.einsum("ij,ij->i", e1, p)
+    ok = np.abs(det) > 1e-12
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    t = origin - v0
+    u = np.einsum("ij,ij->i", t, p) * inv
+    q = np.cross(t, e1)
+    v = (q @ direction) * inv
+    dist = np.einsum("ij,ij->i", e2, q) * inv
+    hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (dist > 1e-9)
+    return float(dist[hit].min()) if hit.any() else math.inf
+
+
+_TRIMESH_RAY_WORKS: bool | None = None
+
+
+def raycast(mesh: Any, origin: Sequence[float], direction: Sequence[float]) -> float:
+    """Distance from ``origin`` along unit ``direction`` to ``mesh`` (a trimesh.Trimesh); inf if missed.
+
+    Uses ``mesh.ray.intersects_location`` when trimesh's ray module works on this machine (it
+    needs rtree for its triangle tree), else the same query in numpy (Moller-Trumbore).
+
+    >>> import trimesh
+    >>> raycast(trimesh.creation.box((1, 1, 0.1)), [0, 0, -1], [0, 0, 1])
+    0.95
+    """
+    global _TRIMESH_RAY_WORKS
+    o = np.asarray(origin, float)
+    d = np.asarray(direction, float)
+    if _TRIMESH_RAY_WORKS is not False:
+        try:
+            locs, _, _ = mesh.ray.intersects_location([o], [d])
+            _TRIMESH_RAY_WORKS = True
+            if len(locs) == 0:
+                return math.inf
+            return round(float(np.min((np.asarray(locs) - o) @ d)), 12)
+        except ImportError:          # rtree / embree missing: fall back once, for good
+            _TRIMESH_RAY_WORKS = False
+    return round(_moller_trumbore(np.asarray(mesh.triangles, float), o, d), 12)
+
+
+def nearest_obstacle(kin: "Kinematics", obstacles: list[tuple[Any, float | None]],
+                     steps: Sequence[float]) -> tuple[float, float | None]:
+    """Distance along the IR ray from the tip pose to the nearest obstacle (inf if none), and its temperature."""
+    origin, direction = kin.tip(steps)
+    best, temp = math.inf, None
+    for mesh, t in obstacles:
+        d = raycast(mesh, origin, direction)
+        if d < best:
+            best, temp = d, t
+    return best, temp
+
+
+def default_obstacles() -> list[tuple[Any, float | None]]:
+    """A 1 m square plate, 20 mm thick, its underside 0.45 m above the base (no temperature)."""
+    import trimesh
+    plate = trimesh.creation.box((1.0, 1.0, 0.02))
+    plate.apply_translation([0, 0, 0.46])
+    return [(plate, None)]
+
+
+class MockBoard:
+    """The mock board: a pty and a thread that runs the protocol, the motors and the sensors.
+
+    Parameters
+    ----------
+    obstacles
+        ``[(trimesh.Trimesh, temperature degC or None), ...]``; default :func:`default_obstacles`.
+    rate
+        Motion updates per second (the thread also wakes on every received byte).
+    protocol_version
+        What the board speaks (tests set another value to check the host refuses).
+    temperature
+        Ambient temperature in degC (what the sensor reports unless a warm obstacle is in view).
+    drop_rate, corrupt_rate, seed
+        Random fault injection per received byte.
+
+    Examples
+    --------
+    >>> board = MockBoard().start()
+    >>> board.path.startswith("/dev/")
+    True
+    >>> board.stop()
+    """
+
+    def __init__(self, obstacles: list[tuple[Any, float | None]] | None = None, *, rate: float = 1000.0,
+                 protocol_version: int = sp.PROTOCOL_VERSION, temperature: float = 22.5,
+                 drop_rate: float = 0.0, corrupt_rate: float = 0.0, seed: int | None = None,
+                 kinematics: Kinematics | None = None, min_range: float = 0.10, max_range: float = 0.80):
+        self.obstacles = default_obstacles() if obstacles is None else list(obstacles)
+        self.rate = float(rate)
+        self.protocol_version = int(protocol_version)
+        self.temperature = float(temperature)
+        self.drop_rate, self.corrupt_rate = float(drop_rate), float(corrupt_rate)
+        self.rng = random.Random(seed)
+        self.kin = kinematics or Kinematics()
+        self.min_range, self.max_range = min_range, max_range
+        self.axes = [Axis() for _ in range(sp.AXES)]
+        self.lock = threading.RLock()
+        self.path: str | None = None
+        self._master: int | None = None
+        self._slave: int | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._t0 = time.monotonic()
+        self._corrupt_rx = 0
+        self._corrupt_tx = 0
+        self.received: list[tuple[int, str, tuple[int, ...]]] = []   # every executed command
+        self.events: list[str] = []
+        self.counters = {"lines": 0, "checksum_errors": 0, "errors": 0, "dropped_bytes": 0}
+        self._reset_session()
+
+    # -- life cycle -------------------------------------------------------------------------------
+    def start(self) -> "MockBoard":
+        """Create the pty, print the banner into it and start the thread; returns self."""
+        with self.lock:
+            self._open_pty()
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="mock-board", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop the thread and close the pty."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        with self.lock:
+            self._close_pty()
+
+    def unplug(self) -> None:
+        """The port vanishes (as a USB unplug): the pty is closed, :attr:`path` becomes None."""
+        with self.lock:
+            self._close_pty()
+
+    def replug(self) -> str:
+        """The port comes back at a new pty path (returned); the protocol session restarts."""
+        with self.lock:
+            self._close_pty()
+            self._reset_session()
+            self._open_pty()
+            return self.path or ""
+
+    def _open_pty(self) -> None:
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        os.set_blocking(master, False)
+        self._master, self._slave = master, slave
+        self.path = os.ttyname(slave)
+        self._rx = bytearray()
+        self._overflow = False
+        self._mark_speed()
+        self._banner_due = math.inf
+        self._banner()
+
+    # A host opening the port reconfigures the tty (pyserial sets the speed, then flushes its input):
+    # the mock watches for that, as a real Uno resets when the port opens, and prints its banner
+    # shortly after (after the flush).  Only the banner: the session is kept.
+    _MARK = termios.B9600
+
+    def _mark_speed(self) -> None:
+        attrs = termios.tcgetattr(self._slave)
+        attrs[4] = attrs[5] = self._MARK
+        termios.tcsetattr(self._slave, termios.TCSANOW, attrs)
+
+    def _host_opened(self) -> bool:
+        try:
+            attrs = termios.tcgetattr(self._slave)
+        except (termios.error, TypeError):
+            return False
+        if attrs[4] != self._MARK:
+            self._mark_speed()
+            return True
+        return False
+
+    def _banner(self) -> None:
+        self._write(sp.frame(f"# {sp.FIRMWARE_NAME} {FW_VERSION} {self.protocol_version} {sp.AXES}"))
+
+    def _close_pty(self) -> None:
+        for fd in (self._master, self._slave):
+            if fd is not None:
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+        self._master = self._slave = None
+        self.path = None
+
+    def _reset_session(self) -> None:
+        self.handshaken = False
+        self.report_period = 0.0
+        self.watchdog_timeout = 1.0
+        self.watchdog_tripped = False
+        self.estop = False
+        self.clamped_since_report = False
+        self._last_rx = time.monotonic()
+        self._next_report = math.inf
+        for a in self.axes:
+            a.target = a.steps
+            a.pos = float(a.steps)
+            a.vel = 0.0
+
+    def __enter__(self) -> "MockBoard":
+        return self.start()
+
+    def __exit__(self, *exc: Any) -> None:
+        self.stop()
+
+    # -- fault injection --------------------------------------------------------------------------
+    def corrupt_next_commands(self, n: int = 1) -> None:
+        """Flip a bit in the next ``n`` received command lines (the board answers ``err <seq> 1``)."""
+        with self.lock:
+            self._corrupt_rx += n
+
+    def corrupt_next_replies(self, n: int = 1) -> None:
+        """Corrupt the checksum of the next ``n`` lines the board sends (the host must drop them)."""
+        with self.lock:
+            self._corrupt_tx += n
+
+    def send_garbage(self, data: bytes) -> None:
+        """Write raw bytes to the host (noise on the line)."""
+        with self.lock:
+            self._write(data, raw=True)
+
+    # -- state ------------------------------------------------------------------------------------
+    @property
+    def positions(self) -> list[int]:
+        with self.lock:
+            return [a.steps for a in self.axes]
+
+    @property
+    def targets(self) -> list[int]:
+        with self.lock:
+            return [a.target for a in self.axes]
+
+    def ms(self) -> int:
+        return int((time.monotonic() - self._t0) * 1000) & 0xFFFFFFFF
+
+    def flags(self) -> int:
+        f = sp.FLAG_MOVING if any(a.moving for a in self.axes) else 0
+        f |= sp.FLAG_WATCHDOG if self.watchdog_tripped else 0
+        f |= sp.FLAG_ESTOP if self.estop else 0
+        f |= sp.FLAG_CLAMPED if self.clamped_since_report else 0
+        return f
+
+    def sense(self) -> tuple[float, float]:
+        """Distance (m, 0 out of range) and temperature (degC) seen from the current pose."""
+        best, temp = nearest_obstacle(self.kin, self.obstacles, [a.pos for a in self.axes])
+        in_range = self.min_range <= best <= self.max_range
+        temperature = temp if (temp is not None and best <= self.max_range) else self.temperature
+        return (best if in_range else 0.0), temperature
+
+    # -- the thread -------------------------------------------------------------------------------
+    def _run(self) -> None:
+        last = time.monotonic()
+        period = 1.0 / self.rate
+        while not self._stop.is_set():
+            fd = self._master
+            data = b""
+            if fd is None:
+                time.sleep(period)
+            else:
+                try:
+                    r, _, _ = select.select([fd], [], [], period)
+                    if r:
+                        data = os.read(fd, 4096)
+                except (OSError, ValueError):    # closed under us by unplug()
+                    data = b""
+            with self.lock:
+                now = time.monotonic()
+                if self._slave is not None and self._host_opened():
+                    self._banner_due = now + 0.02
+                if now >= self._banner_due:
+                    self._banner_due = math.inf
+                    self._banner()
+                if data and self._master is not None:
+                    self._last_rx = now
+                    self._receive(data)
+                dt, last = now - last, now
+                if self.handshaken and self.watchdog_timeout > 0 and not self.watchdog_tripped \
+                        and now - self._last_rx > self.watchdog_timeout:
+                    self.watchdog_tripped = True
+                    for a in self.axes:
+                        a.target = a.stop_target()
+                    self._emit_event("watchdog")
+                for a in self.axes:
+                    if not self.estop:
+                        a.update(dt)
+                if now >= self._next_report:
+                    self._next_report = max(self._next_report + self.report_period, now)
+                    self._report()
+
+    def _report(self) -> None:
+        dist, temp = self.sense()
+        p = [a.steps for a in self.axes]
+        self._write(sp.frame(f"r {self.ms()} {p[0]} {p[1]} {p[2]} {int(round(dist * 1000))} "
+                             f"{int(round(temp * 100))} {self.flags()}"))
+        self.clamped_since_report = False
+
+    def _emit_event(self, name: str) -> None:
+        self.events.append(name)
+        self._write(sp.frame(f"e {name}"))
+
+    def _write(self, data: bytes, raw: bool = False) -> None:
+        if self._master is None:
+            return
+        if not raw and self._corrupt_tx > 0:
+            self._corrupt_tx -= 1
+            data = data[:-3] + (b"00" if data[-3:-1] != b"00" else b"11") + b"\n"
+        try:
+            os.write(self._master, data)
+        except (BlockingIOError, OSError):   # nobody reading (or the pty is gone): bytes are lost, as on a UART
+            pass
+
+    def _receive(self, data: bytes) -> None:
+        for b in data:
+            if self.drop_rate and self.rng.random() < self.drop_rate:
+                self.counters["dropped_bytes"] += 1
+                continue
+            if self.corrupt_rate and self.rng.random() < self.corrupt_rate:
+                b ^= 0x01
+            if b == 0x3F:                       # '?': immediate status
+                p = [a.steps for a in self.axes]
+                t = [a.target for a in self.axes]
+                self._write(sp.frame(f"s {self.ms()} {p[0]} {p[1]} {p[2]} {t[0]} {t[1]} {t[2]} {self.flags()}"))
+                continue
+            if b == 0x21:                       # '!': emergency stop, no deceleration, latched
+                self.estop = True
+                for a in self.axes:
+                    a.vel = 0.0
+                    a.pos = float(a.steps)
+                    a.target = a.steps
+                self._emit_event("estop")
+                continue
+            if b == 0x0A:
+                line, overflow = bytes(self._rx), self._overflow
+                self._rx.clear()
+                self._overflow = False
+                if line or overflow:
+                    self._line(line, overflow)
+                continue
+            if not self._rx and not (0x20 < b < 0x7F):
+                continue                        # noise outside a line
+            if len(self._rx) >= sp.MAX_LINE - 1:
+                self._overflow = True
+                if len(self._rx) < 80:          # keep the start, for the seq
+                    self._rx.append(b)
+                continue
+            self._rx.append(b)
+
+    def _line(self, line: bytes, overflow: bool) -> None:
+        self.counters["lines"] += 1
+        if self._corrupt_rx > 0 and line:
+            self._corrupt_rx -= 1
+            line = line[:-4] + bytes([line[-4] ^ 0x02]) + line[-3:] if len(line) >= 4 else b"?"
+        try:
+            if overflow:
+                raise sp.CommandError(sp.ERR_TOO_LONG, sp._seq_of(line.decode("latin-1")))
+            seq, letter, args = sp.parse_command(line)
+            values = self._execute(seq, letter, args)
+        except sp.CommandError as exc:
+            self.counters["errors"] += 1
+            if exc.code == sp.ERR_CHECKSUM:
+                self.counters["checksum_errors"] += 1
+            self._write(sp.err_line(exc.seq, exc.code))
+            return
+        self.received.append((seq, letter, args))
+        self._write(sp.ok_line(seq, *values))
+
+    def _execute(self, seq: int, letter: str, args: tuple[int, ...]) -> tuple[Any, ...]:
+        if letter == "H":
+            if args[0] != self.protocol_version:
+                raise sp.CommandError(sp.ERR_VERSION, seq)
+            self.handshaken = True
+            self._last_rx = time.monotonic()
+            return (sp.FIRMWARE_NAME, FW_VERSION, self.protocol_version, sp.AXES)
+        if not self.handshaken:
+            raise sp.CommandError(sp.ERR_NO_HANDSHAKE, seq)
+        if letter == "T":
+            if self.estop:
+                raise sp.CommandError(sp.ERR_ESTOP, seq)
+            mask = 0
+            for k, (a, v) in enumerate(zip(self.axes, args)):
+                a.target, clamped = a.clamp(v)
+                mask |= (1 << k) if clamped else 0
+            if mask:
+                self.clamped_since_report = True
+            self.watchdog_tripped = False
+            return (mask,)
+        if letter == "S":
+            for a in self.axes:
+                a.target = a.stop_target()
+            return ()
+        if letter == "R":
+            ms = args[0]
+            if ms != 0 and not 10 <= ms <= 10000:
+                raise sp.CommandError(sp.ERR_ARGS, seq)
+            self.report_period = ms / 1000.0
+            self._next_report = time.monotonic() + self.report_period if ms else math.inf
+            return ()
+        if letter == "W":
+            ms = args[0]
+            if ms != 0 and not 50 <= ms <= 60000:
+                raise sp.CommandError(sp.ERR_ARGS, seq)
+            self.watchdog_timeout = ms / 1000.0
+            return ()
+        if letter == "L":
+            k, lo, hi, speed, accel = args
+            if not 0 <= k < sp.AXES or lo > hi or speed <= 0 or accel <= 0:
+                raise sp.CommandError(sp.ERR_ARGS, seq)
+            a = self.axes[k]
+            a.lo, a.hi, a.max_speed, a.accel = lo, hi, float(speed), float(accel)
+            return ()
+        if letter == "Z":
+            if self.estop:
+                raise sp.CommandError(sp.ERR_ESTOP, seq)
+            if any(a.moving for a in self.axes):
+                raise sp.CommandError(sp.ERR_ARGS, seq)
+            for a in self.axes:
+                a.pos, a.target = 0.0, 0
+            return ()
+        if letter == "P":
+            return ()
+        if letter == "X":
+            self.estop = False
+            return ()
+        raise sp.CommandError(sp.ERR_UNKNOWN, seq)  # pragma: no cover - parse_command checks letters
+
+
+def _load_obstacle(spec: str) -> tuple[Any, float | None]:
+    """``MESH`` or ``MESH@TEMP`` (a mesh file trimesh can read; TEMP in degC makes it a warm target)."""
+    import trimesh
+    path, _, temp = spec.partition("@")
+    mesh = trimesh.load(path, force="mesh")
+    return mesh, (float(temp) if temp else None)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``flowgraph mock-board``: run a mock board on a pty, print its path, until Ctrl-C."""
+    ap = argparse.ArgumentParser(prog="flowgraph mock-board",
+                                 description="A pure-Python mock of the flowgraph board on a pseudo-terminal.")
+    ap.add_argument("--rate", type=float, default=1000.0, help="motion updates per second (default 1000)")
+    ap.add_argument("--obstacle", action="append", default=[], metavar="MESH[@TEMP]",
+                    help="obstacle mesh file (repeatable; @TEMP degC makes it a warm target); "
+                         "default: a plate 0.45 m above the base")
+    ap.add_argument("--temperature", type=float, default=22.5, help="ambient temperature, degC")
+    ap.add_argument("--drop-rate", type=float, default=0.0, help="probability of dropping each received byte")
+    ap.add_argument("--corrupt-rate", type=float, default=0.0, help="probability of corrupting each received byte")
+    ap.add_argument("--seed", type=int, default=None, help="seed of the fault injection")
+    ap.add_argument("--protocol", type=int, default=sp.PROTOCOL_VERSION, help="protocol version to speak")
+    ap.add_argument("--link", metavar="PATH", help="also make a symlink PATH to the pty")
+    args = ap.parse_args(argv)
+    try:
+        obstacles = [_load_obstacle(s) for s in args.obstacle] or None
+    except Exception as exc:  # unreadable mesh: say which
+        print(f"flowgraph mock-board: cannot read obstacle: {type(exc).__name__}: {exc}", file=os.sys.stderr)
+        return 2
+    board = MockBoard(obstacles, rate=args.rate, protocol_version=args.protocol, temperature=args.temperature,
+                      drop_rate=args.drop_rate, corrupt_rate=args.corrupt_rate, seed=args.seed).start()
+    if args.link:
+        if os.path.islink(args.link):
+            os.unlink(args.link)
+        os.symlink(board.path, args.link)
+    print(board.path, flush=True)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *a: stop.set())
+    try:
+        while not stop.wait(0.2):
+            pass
+    except KeyboardInterrupt:
+        pass
+    finally:
+        board.stop()
+        if args.link and os.path.islink(args.link):
+            os.unlink(args.link)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

@@ -1,0 +1,82 @@
+"""Reading the board: ``sensor.in`` turns the periodic reports into distance, temperature and positions.
+
+It shares the link of its ``device`` with ``serial.out`` (see ``nodes/serial.py``), subscribes to
+reports every ``period_ms`` and expires itself every tick to pick up the newest report.  Lines with
+a bad checksum or content are counted by the link and dropped; they never reach the graph.
+"""
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from flowgraph import Node, Output, Param
+
+from . import _link
+
+__all__ = ["SensorIn"]
+
+
+class SensorIn(Node):
+    """The board's latest report: IR distance (m), temperature (degC), motor positions, timestamps, staleness.
+
+    ``distance`` is 0 when the target is out of the sensor's range and nan before the first
+    report; ``age`` is the time since the report arrived (inf before the first), ``stale`` is true
+    when the age exceeds ``stale_after``.  ``malformed`` counts lines dropped for a bad checksum or
+    a bad content.
+    """
+
+    type_name = "sensor.in"
+    device = Param("mock", type=str, doc="mock, mock:NAME, sim, a port path or a pyserial URL")
+    period_ms = Param(20, type=int, unit="ms", doc="report period asked of the board (10..10000)")
+    stale_after = Param(0.1, type=float, unit="s", doc="a report older than this is stale")
+    connect_timeout = Param(3.0, type=float, unit="s", doc="how long setup waits for the first handshake")
+    distance = Output(type=float, unit="m", doc="IR distance (0: out of range; nan: no report yet)")
+    temperature = Output(type=float, unit="degC", doc="temperature channel")
+    positions = Output(type="array", unit="steps", doc="motor positions of the three axes (int array)")
+    flags = Output(type=int, doc="1 moving, 2 watchdog tripped, 4 emergency stop, 8 clamped")
+    board_ms = Output(type=int, unit="ms", doc="the board's clock at the report")
+    host_time = Output(type=float, unit="s", doc="host time (Unix) when the report arrived")
+    age = Output(type=float, unit="s", doc="time since the report arrived")
+    stale = Output(type=bool, doc="age > stale_after (or no report yet)")
+    reports = Output(type=int, doc="reports received")
+    malformed = Output(type=int, doc="lines dropped: bad checksum or bad content")
+    state = Output(type=str, doc="link state")
+
+    def setup(self) -> None:
+        self.link = _link.acquire(self.params["device"])
+        self.link.subscribe(int(self.params["period_ms"]))
+        try:
+            self.link.wait_connected(float(self.params["connect_timeout"]))
+        except _link.LinkError:
+            pass                                # reported by compute, on the node
+
+    def tick(self, dt: float) -> bool:
+        return True
+
+    def compute(self) -> dict[str, Any]:
+        link = self.link
+        if link.fatal is not None:
+            raise link.fatal
+        with link.lock:
+            r, t_host, t_mono = link.latest_report, link.latest_report_time, link.latest_report_mono
+            malformed = link.counters["checksum_errors"] + link.counters["malformed"]
+            count = link.counters["reports"]
+        if r is None:
+            return {"distance": math.nan, "temperature": math.nan, "positions": np.zeros(3, dtype=int), "flags": 0,
+                    "board_ms": 0, "host_time": math.nan, "age": math.inf, "stale": True, "reports": 0,
+                    "malformed": malformed, "state": link.state}
+        age = max(0.0, time.monotonic() - t_mono)
+        return {"distance": r.distance_mm / 1000.0, "temperature": r.temperature_centi / 100.0,
+                "positions": np.array(r.positions, dtype=int), "flags": r.flags, "board_ms": r.ms, "host_time": t_host,
+                "age": age, "stale": age > float(self.params["stale_after"]), "reports": count,
+                "malformed": malformed, "state": link.state}
+
+    def close(self) -> None:
+        link = getattr(self, "link", None)
+        if link is None:
+            return
+        self.link = None
+        _link.release(link)

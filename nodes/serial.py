@@ -1,0 +1,128 @@
+"""Driving the board: ``serial.out`` sends axis targets over the serial protocol.
+
+Design: a node names its board with the ``device`` param (``mock``, ``mock:NAME``, ``sim``, a
+port path such as ``/dev/ttyACM0`` or a pyserial URL); ``flowgraph run --device VALUE`` sets it on
+every node that has one.  The connection itself is a :class:`nodes._link.Link` shared through a
+process-wide registry keyed by the device string, so ``serial.out`` and ``sensor.in`` in one graph
+talk over one port.  The link runs in a background thread (reading, acknowledgements, retries,
+watchdog keep-alive, reconnects); the node never waits on the port during a tick.
+
+``serial.out`` sends a ``T`` command only when the target changes; if the link is slower than the
+tick, only the latest target is sent (latest wins).  Its outputs refresh every tick.
+"""
+from __future__ import annotations
+
+import collections
+import math
+import time
+from typing import Any
+
+from flowgraph import Input, Node, Output, Param
+
+from . import _link
+from . import _serialproto as sp
+
+__all__ = ["SerialOut"]
+
+
+def _link_options(params: dict[str, Any]) -> dict[str, Any]:
+    opts: dict[str, Any] = {}
+    if "ack_timeout" in params:
+        opts["ack_timeout"] = float(params["ack_timeout"])
+    return opts
+
+
+class SerialOut(Node):
+    """Send absolute step targets for the three axes to the board; link state, latency and counters out.
+
+    ``steps`` is three step counts (winder steps; floats are rounded).  A target is sent when it
+    changes (latest wins when the link is slower than the tick) and acknowledged asynchronously;
+    ``acked`` says whether the board has accepted the latest one, ``clamped`` which axes it
+    clamped to their travel limits.  ``enable`` false sends a stop (decelerate and hold) once.
+    The link reconnects by itself when the port vanishes and re-sends the latest target.
+    """
+
+    type_name = "serial.out"
+    device = Param("mock", type=str, doc="mock, mock:NAME, sim, a port path or a pyserial URL")
+    watchdog_ms = Param(1000, type=int, unit="ms", doc="board watchdog timeout (0: off)")
+    ack_timeout = Param(0.25, type=float, unit="s", doc="resend a command not answered within this time")
+    connect_timeout = Param(3.0, type=float, unit="s", doc="how long setup waits for the first handshake")
+    steps = Input(None, access="list", doc="three absolute step targets (None: send nothing)")
+    enable = Input(True, type=bool, doc="false: stop the motors (decelerate and hold)")
+    state = Output(type=str, doc="connecting, connected, disconnected, error or closed")
+    latency = Output(type=float, unit="s", doc="last acknowledgement round trip")
+    latency_median = Output(type=float, unit="s", doc="median acknowledgement round trip")
+    counters = Output(type=dict, doc="sent, acked, retries, timeouts, checksum_errors, malformed, reconnects, ...")
+    errors = Output(type=int, doc="retries + timeouts + checksum errors + malformed lines + failed + refused")
+    clamped = Output(type=list, doc="per axis: the board clamped the last accepted target")
+    acked = Output(type=bool, doc="the board accepted the latest target")
+    rate = Output(type=float, unit="Hz", doc="acknowledged commands per second (last second)")
+
+    def setup(self) -> None:
+        self.link = _link.acquire(self.params["device"], **_link_options(self.params))
+        self._stopped = False
+        self._acks: collections.deque[tuple[float, int]] = collections.deque()
+        try:
+            self.link.wait_connected(float(self.params["connect_timeout"]))
+        except _link.LinkError:
+            pass                                # reported by compute, on the node
+        if self.link.watchdog_ms != self.params["watchdog_ms"]:
+            self.link.set_watchdog(int(self.params["watchdog_ms"]))
+
+    def tick(self, dt: float) -> bool:
+        return True                             # refresh state, latency and counters every tick
+
+    def compute(self, steps: Any, enable: bool) -> dict[str, Any]:
+        link = self.link
+        if link.fatal is not None:
+            raise link.fatal
+        if steps is not None:
+            target = self._target(steps)
+            if target is not None and enable:
+                self._stopped = False
+                if target != link.target:
+                    link.set_target(target)
+        if not enable and not self._stopped and link.state == "connected":
+            try:
+                link.request("S")
+                self._stopped = True
+            except _link.LinkError:
+                pass
+        if link.target_refused:
+            self.warn(f"the board refused the target: {link.target_refused}")
+        c = link.snapshot()
+        lat = link.latency()
+        now = time.monotonic()
+        self._acks.append((now, c["acked"]))
+        while len(self._acks) > 2 and now - self._acks[0][0] > 1.0:
+            self._acks.popleft()
+        t0, a0 = self._acks[0]
+        rate = (c["acked"] - a0) / (now - t0) if now > t0 else 0.0
+        errors = sum(c[k] for k in ("retries", "timeouts", "checksum_errors", "malformed", "failed",
+                                     "board_checksum_errors"))
+        mask = link.clamp_mask
+        return {"state": link.state, "latency": lat["last"], "latency_median": lat["median"], "counters": c,
+                "errors": errors, "clamped": [bool(mask >> k & 1) for k in range(sp.AXES)],
+                "acked": link.target_acked, "rate": rate}
+
+    def _target(self, steps: Any) -> tuple[int, ...] | None:
+        values = steps.tolist() if hasattr(steps, "tolist") else steps
+        if not isinstance(values, (list, tuple)) or len(values) != sp.AXES:
+            self.warn(f"steps must be {sp.AXES} numbers, got {values!r}")
+            return None
+        try:
+            floats = [float(v) for v in values]
+        except (TypeError, ValueError):
+            self.warn(f"steps must be numbers, got {values!r}")
+            return None
+        if not all(math.isfinite(v) for v in floats):
+            self.warn(f"steps must be finite, got {values!r}; not sent")
+            return None
+        return tuple(int(round(v)) for v in floats)
+
+    def close(self) -> None:
+        link = getattr(self, "link", None)
+        if link is None:
+            return
+        self.link = None
+        _link.release(link)
