@@ -654,6 +654,7 @@ def _sim_board() -> tuple[Any, str, Callable[[], None]]:
         raise LinkError(f"device 'sim': could not start the emulator: {type(exc).__name__}: {exc}") from exc
     feeder = SensorFeeder(sim)
     feeder.start()
+    sim.feeder = feeder          # tests compare the reports with what it simulates
 
     def close() -> None:
         feeder.stop()
