@@ -27,11 +27,17 @@ nodes:
       gain: 0.5
       max_bend: 0.6
     in: {d: sense.distance, stale: sense.stale, b: {from: bend.result, delay: 1, initial: 0.0}}
+  pretension:
+    type: core.value
+    doc: >
+      the stiffness state: all three tendons shortened together by this much (m) raise the
+      prestress (high stiffness, e.g. 0.003) or leave it (low stiffness, 0)
+    params: {value: 0.0}
   dL:
     type: core.expression
-    doc: tendon length changes (m) for a bend toward tendon 0 (tendons at 0, 120, 240 deg)
-    params: {expr: "-b * r_t * cos([0, 2 * pi / 3, 4 * pi / 3])", r_t: 0.05}
-    in: {b: bend.result}
+    doc: tendon length changes (m) for a bend toward tendon 0 (tendons at 0, 120, 240 deg), plus the pretension
+    params: {expr: "-b * r_t * cos([0, 2 * pi / 3, 4 * pi / 3]) - pre", r_t: 0.05}
+    in: {b: bend.result, pre: pretension.value}
   steps:
     type: core.expression
     doc: winder steps from tendon length changes
@@ -50,11 +56,12 @@ nodes:
   status: {type: core.print, params: {label: "link [rate/s, latency us, errors, distance mm]"}, in: {value: status_row.result}}
   row:
     type: core.expression
-    params: {expr: "[t, p[0], p[1], p[2], b, sp, d, lat]", sp: 0.32}
-    in: {t: clock.elapsed, p: sense.positions, b: bend.result, d: sense.distance, lat: out.latency}
+    params: {expr: "[t, p[0], p[1], p[2], b, pre, sp, d, lat]", sp: 0.32}
+    in: {t: clock.elapsed, p: sense.positions, b: bend.result, pre: pretension.value, d: sense.distance,
+         lat: out.latency}
   log:
     type: core.csv_write
-    params: {path: out/live_track.csv, header: [t, p0, p1, p2, bend, setpoint, distance, latency], overwrite: true}
+    params: {path: out/live_track.csv, header: [t, p0, p1, p2, bend, pretension, setpoint, distance, latency], overwrite: true}
     in: {values: row.result}
 outputs: {distance: sense.distance, bend: bend.result, steps: steps.result, state: out.state, errors: out.errors, rows: log.rows}
 run: {ticks: 100, rate: 50}
