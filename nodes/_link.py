@@ -730,7 +730,8 @@ def open_link(device: str, **options: Any) -> Link:
         link._owned.append(board.stop)
     elif device == "sim":
         sim, path, closer = _sim_board()
-        link = Link(path, name=device, **options)
+        # resolved at every (re)connect: a re-plugged emulated board has a new pty path
+        link = Link(lambda: sim.pty, name=device, **options)
         link.board = sim
         link._owned.append(closer)
     else:

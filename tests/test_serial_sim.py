@@ -93,3 +93,17 @@ def test_live_track_graph_closes_the_loop_on_the_emulator(tmp_path):
         assert g.outputs["state"] == "connected"
     finally:
         g.close()
+
+
+def test_port_vanishes_and_comes_back_and_the_target_is_resent(link):
+    link.set_target([300, 0, -150])
+    wait_until(lambda: link.board.steps() == (300, 0, -150), what="the first target")
+    before = link.board.steps()
+    link.board.unplug()                               # the USB cable pulled
+    wait_until(lambda: link.state == "disconnected", what="the link to notice")
+    link.board.replug()                               # back, at a new pty path; the Uno resets
+    wait_until(lambda: link.state == "connected", what="the link to reconnect")
+    # the board restarted at zero, and the link re-sent the latest target: it is driven there again
+    wait_until(lambda: tuple(b - a for a, b in zip(before, link.board.steps())) == (300, 0, -150),
+               what="the latest target re-sent after the reconnect")
+    assert link.counters["reconnects"] >= 1

@@ -14,6 +14,8 @@
  *   clock?                       emulated time                         -> clock <cycles> <microseconds>
  *   speed?                       emulated time / wall time so far      -> speed <ratio> <lag events>
  *   reset                        reset the MCU (as DTR does on a Uno)  -> ok
+ *   unplug                       close the port (a pulled USB cable)   -> ok
+ *   replug                       a new port (the MCU resets on open)   -> pty <path>
  *   quit                         exit (so does end of file on stdin)   -> bye
  *
  * Like a real Uno (whose DTR line pulses RESET), the MCU is reset when a client opens the pty, and is
@@ -187,6 +189,11 @@ static void mcu_reset(uint64_t hold_ns) {
 
 /* Track whether a client has the pty open; reset the MCU when one opens it. */
 static void watch_client(void) {
+    if (pty_master < 0) {  /* unplugged */
+        client_open = 0;
+        tx_len = 0;
+        return;
+    }
     struct pollfd m = {pty_master, POLLIN, 0};
     poll(&m, 1, 0);
     int open_now = !(m.revents & POLLHUP);
@@ -227,6 +234,17 @@ static void control(char *cmd) {
     if (!strcmp(cmd, "reset")) {
         mcu_reset(0);
         return reply("ok");
+    }
+    if (!strcmp(cmd, "unplug")) {  /* the USB cable pulled: the port disappears */
+        if (pty_master >= 0) close(pty_master);
+        pty_master = -1;
+        client_open = 0;
+        rx_len = tx_len = 0;
+        return reply("ok");
+    }
+    if (!strcmp(cmd, "replug")) {  /* plugged back in: a new port (a new path, as a pty gets) */
+        if (pty_master < 0) open_pty();
+        return reply("pty %s", ptsname(pty_master));
     }
     if (!strcmp(cmd, "quit")) {
         quitting = 1;

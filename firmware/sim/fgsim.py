@@ -164,6 +164,15 @@ class EmulatedBoard:
         """Emulated time over wall time since start (1.0 = real time)."""
         return float(self.command("speed?").split()[1])
 
+    def unplug(self) -> None:
+        """Close the board's port, as pulling the USB cable does (its path disappears)."""
+        self.command("unplug")
+
+    def replug(self) -> str:
+        """Plug the board back in: a new pty (new path, now ``self.pty``); the MCU resets when opened."""
+        self.pty = self.command("replug").split(" ", 1)[1]
+        return self.pty
+
     def reset(self) -> None:
         """Reset the MCU, as opening the port does on a real Uno (step counts are kept)."""
         self.command("reset")
