@@ -730,7 +730,9 @@ def open_link(device: str, **options: Any) -> Link:
         link._owned.append(board.stop)
     elif device == "sim":
         sim, path, closer = _sim_board()
-        # resolved at every (re)connect: a re-plugged emulated board has a new pty path
+        # resolved at every (re)connect: a re-plugged emulated board has a new pty path; it resets
+        # when the port opens, like an Uno, so wait for its banner instead of losing the first H
+        options.setdefault("wait_banner", True)
         link = Link(lambda: sim.pty, name=device, **options)
         link.board = sim
         link._owned.append(closer)
