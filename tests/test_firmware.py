@@ -48,16 +48,11 @@ def sharp_mm(mv: float) -> int:
     return 0 if not 0.4 <= v <= 3.1 else round(10 * 27.86 * v ** -1.15)
 
 
-def wait_until(predicate, timeout=DEADLINE, what="condition"):
-    deadline = time.monotonic() + timeout
-    while True:
-        value = predicate()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.01)
+from polling import wait_until as _wait_until  # noqa: E402
 
+
+def wait_until(predicate, timeout=DEADLINE, what="condition"):
+    return _wait_until(predicate, timeout, what, interval=0.01)
 
 class Host:
     """Send commands, collect every line the board prints."""

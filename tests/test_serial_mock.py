@@ -22,13 +22,11 @@ from nodes._mockboard import Axis, Kinematics, MockBoard, _moller_trumbore, rayc
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def wait_until(pred, timeout=5.0, what="condition"):
-    deadline = time.monotonic() + timeout
-    while not pred():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.002)
+from polling import wait_until as _wait_until  # noqa: E402
 
+
+def wait_until(pred, timeout=5.0, what="condition"):
+    return _wait_until(pred, timeout, what)
 
 @pytest.fixture
 def board():

@@ -24,13 +24,11 @@ if why:
     pytest.skip(f"emulated board unavailable: {why}", allow_module_level=True)
 
 
-def wait_until(pred, timeout=20.0, what="condition"):
-    deadline = time.monotonic() + timeout
-    while not pred():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.005)
+from polling import wait_until as _wait_until  # noqa: E402
 
+
+def wait_until(pred, timeout=20.0, what="condition"):
+    return _wait_until(pred, timeout, what)
 
 @pytest.fixture
 def link():
