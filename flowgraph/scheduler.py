@@ -36,7 +36,10 @@ runner temporarily wrapped.
 
 Delayed wires (``delay: k``) carry the value their source had ``k`` ticks ago;
 they are updated at the start of each tick (:meth:`Scheduler.begin_tick`) and
-are the only legal way to close a cycle.
+are the only legal way to close a cycle.  Inside a cycle, when the source had
+no value then (it failed or was skipped), the wire holds its last value, so a
+node that fails once in a feedback loop recovers on its retry; outside one,
+the consumer is skipped and names the producer, like any other consumer.
 """
 from __future__ import annotations
 
@@ -122,6 +125,7 @@ class _Delay:
     delay: int
     initial: Any
     history: deque
+    in_cycle: bool = False  # the wire closes a feedback loop (its consumer feeds its source)
 
 
 _PASS, _CHECK_LIST, _WRAP_LIST = 0, 1, 2
@@ -219,6 +223,7 @@ class Scheduler:
             self.in_slot.append(slots)
             modes.append(node_modes)
         self.consumers: list[tuple[int, ...]] = [tuple(sorted(set(c))) for c in consumers]
+        self._mark_feedback_delays()
         self._modes = modes
         self._matchers = [_matcher(inst.compute, m, None if len(rn.outputs) == 1 else tuple(rn.outputs))
                           for rn, inst, m in zip(self.nodes, self.instances, modes)]
@@ -496,12 +501,35 @@ class Scheduler:
         self.last_run_count = ran
         return ran
 
+    def _mark_feedback_delays(self) -> None:
+        """Flag the delayed wires that close a loop: their consumer reaches their source node."""
+        if not self.delays:
+            return
+        slot_owner = {slot: i for i, outs in enumerate(self.out_slot) for slot in outs.values()}
+        delayed_from: dict[int, list[int]] = {}
+        for d in self.delays:
+            delayed_from.setdefault(d.source, []).append(d.consumer)
+        for d in self.delays:
+            goal, seen, todo = slot_owner.get(d.source), {d.consumer}, [d.consumer]
+            while todo and goal not in seen:
+                i = todo.pop()
+                for slot in self.out_slot[i].values():
+                    for j in (*self.consumers[slot], *delayed_from.get(slot, ())):
+                        if j not in seen:
+                            seen.add(j)
+                            todo.append(j)
+            d.in_cycle = goal in seen
+
     def begin_tick(self, dt: float) -> None:
         """Start a tick: shift delayed wires, retry failed nodes, tick time-driven nodes."""
         if self.ticks > 0:
             for d in self.delays:
                 d.history.append(self.values[d.source])
                 new = d.history[0] if len(d.history) == d.delay else d.initial
+                if new is MISSING and d.in_cycle:
+                    # inside a feedback loop, a tick on which the source had no value (it failed
+                    # or was skipped) would starve the loop for good: hold the last value instead
+                    continue
                 if not values_equal(new, self.values[d.target]):
                     self.values[d.target] = new
                     self.expire(d.consumer)

@@ -668,3 +668,30 @@ def test_profiling_times_every_node_and_keeps_the_semantics():
     g.solve()
     after = {r["node"]: r["runs"] for r in g.profile()}
     assert after["v"] == 3 and after["after"] == 4 and after["e1"] == 1
+
+
+def test_feedback_loop_recovers_after_its_node_fails_once():
+    """A node feeding itself through a delayed wire fails on one tick: the wire holds its last
+    value (here the initial one) and the node recovers when it retries, instead of being
+    skipped for ever because its own earlier output was missing."""
+    import flowgraph
+
+    g = flowgraph.load({
+        "flowgraph": 1,
+        "nodes": {
+            "x": {"type": "core.value", "params": {"value": 1.0}},
+            "acc": {"type": "core.expression", "params": {"expr": "a + 1 / x"},
+                    "in": {"x": "x.value", "a": {"from": "acc.result", "delay": 1, "initial": 0.0}}},
+        },
+        "outputs": {"acc": "acc.result"},
+    })
+    g.tick()
+    assert g.outputs["acc"] == 1.0
+    g.set("x.value", 0.0)          # 1 / 0: the node fails this tick
+    g.tick()
+    assert g.problems["acc"].state == "error"
+    g.set("x.value", 1.0)
+    g.tick()
+    assert "acc" not in g.problems and g.outputs["acc"] == 2.0   # picked up from the last good value
+    g.tick()
+    assert g.outputs["acc"] == 3.0
