@@ -53,7 +53,7 @@ import numpy as np
 
 from .errors import NodeError
 from .node import Input, _pending_warnings
-from .spec import ResolvedNode, Wire
+from .spec import ResolvedNode
 
 __all__ = ["MISSING", "NodeStatus", "Scheduler", "values_equal"]
 

@@ -33,7 +33,7 @@ from typing import Any, Iterable, Mapping
 
 from ._util import gc_paused
 from .errors import ExpressionError, FlowgraphError, GraphError, GraphValidationError, Location, RegistryError
-from .node import Input, NodeType, Output, Param, REQUIRED
+from .node import Input, NodeType, Output, Param
 from .registry import Registry
 from .schema import schema_errors
 from .yamlsource import SourceMap, parse_yaml

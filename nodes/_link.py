@@ -37,7 +37,7 @@ from typing import Any, Callable, Sequence
 from . import _serialproto as sp
 
 __all__ = ["Link", "LinkError", "VersionMismatch", "Pending", "acquire", "release", "open_link", "latency_stats",
-           "sim_missing"]
+           "sim_missing", "await_handshake"]
 
 STATES = ("connecting", "connected", "disconnected", "error", "closed")
 
@@ -740,6 +740,19 @@ def open_link(device: str, **options: Any) -> Link:
         options.setdefault("wait_banner", not device.startswith(("socket://", "loop://", "rfc2217://")))
         link = Link(device, name=device, **options)
     return link.start()
+
+
+def await_handshake(link: Link, timeout: float) -> Link:
+    """Wait up to ``timeout`` for a link's first handshake, and return it connected or not.
+
+    The nodes call this in setup; a link still not connected (or failed for
+    good) is reported from their compute, on the node, not raised here.
+    """
+    try:
+        link.wait_connected(timeout)
+    except LinkError:
+        pass
+    return link
 
 
 def acquire(device: str, **options: Any) -> Link:

@@ -57,7 +57,6 @@ self-stress states B - rank A and of infinitesimal mechanisms 3N - 6 - rank A
 """
 from __future__ import annotations
 
-import math
 import warnings
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
@@ -267,7 +266,7 @@ def _sign_pattern(structure: Structure, G: sp.csr_matrix) -> np.ndarray:
     return kind_sign[first]
 
 
-def _zhang_ohsaki(structure: Structure, C: sp.csr_matrix, G: sp.csr_matrix, t: np.ndarray,
+def _zhang_ohsaki(C: sp.csr_matrix, G: sp.csr_matrix, t: np.ndarray,
                   max_iterations: int, tol: float) -> tuple[np.ndarray, int]:
     """Stage 1: Zhang and Ohsaki's iteration in class force densities."""
     g = G.shape[1]
@@ -602,7 +601,7 @@ def adaptive_force_density(structure: Structure, *, class_force_densities: Mappi
             raise ValueError(f"unknown member class(es) {', '.join(unknown)}; the structure's classes are "
                              + ", ".join(labels))
         t = np.array([float(given.get(c, s)) for c, s in zip(labels, signs)])
-        t, stage1 = _zhang_ohsaki(structure, C, G, t, stage1_iterations, 1e-6)
+        t, stage1 = _zhang_ohsaki(C, G, t, stage1_iterations, 1e-6)
         w, V = _smallest_eigen(force_density_matrix(C, G @ t), 4)
         X = _affine_fit(V, design)
         if np.linalg.matrix_rank(X - X.mean(0), tol=1e-6) < 3:
@@ -747,7 +746,6 @@ def stability(structure: Structure, *, force_density: np.ndarray | None = None) 
     C = connectivity(structure)
     X = structure.positions
     E = force_density_matrix(C, q)
-    scale = abs(E).sum(axis=1).max()
     if n <= DENSE_LIMIT:
         w = sla.eigh(E.toarray(), eigvals_only=True)
         top = np.abs(w).max()

@@ -110,6 +110,17 @@ _GOAL = Output(type=Goal, doc="the goal batch; wire into solver.relax goals")
 _POINTS = Input(None, type=np.ndarray, access="list", doc="particle positions, N x 3 (for rest lengths and targets)")
 
 
+def _anchor_targets(idx: np.ndarray, points: Any, targets: Any) -> Any:
+    """The given targets, else the anchored particles' own positions (None: the solver's)."""
+    if targets is not None and len(targets):
+        return targets
+    if points is None:
+        return None
+    x = _positions(points)
+    _check_range(idx, len(x), "indices")
+    return x[idx]
+
+
 # ------------------------------------------------------------------------------------------ nodes
 @node("goals.anchor", outputs={"goal": _GOAL})
 def anchor(indices: Any = Input([], access="list", doc="particles to hold"),
@@ -118,12 +129,7 @@ def anchor(indices: Any = Input([], access="list", doc="particles to hold"),
            strength: float = Input(math.inf, unit="N/m", doc="weight; inf = an exact support (Kangaroo: 10000)")) -> Goal:
     """Hold particles at target positions (Kangaroo's Anchor); infinite strength is an exact support."""
     idx = _indices(indices, "indices")
-    t = targets if targets is not None and len(targets) else None
-    if t is None and points is not None:
-        x = _positions(points)
-        _check_range(idx, len(x), "indices")
-        t = x[idx]
-    return Anchor(idx, t, strength)
+    return Anchor(idx, _anchor_targets(idx, points, targets), strength)
 
 
 @node("goals.anchor_xyz", outputs={"goal": _GOAL})
@@ -136,12 +142,7 @@ def anchor_xyz(indices: Any = Input([], access="list", doc="particles to hold"),
                strength: float = Input(math.inf, unit="N/m", doc="weight; inf = an exact support")) -> Goal:
     """Hold chosen coordinates of particles (Kangaroo's AnchorXYZ): a roller or a sliding support."""
     idx = _indices(indices, "indices")
-    t = targets if targets is not None and len(targets) else None
-    if t is None and points is not None:
-        pts = _positions(points)
-        _check_range(idx, len(pts), "indices")
-        t = pts[idx]
-    return Anchor(idx, t, strength, axes=(x, y, z))
+    return Anchor(idx, _anchor_targets(idx, points, targets), strength, axes=(x, y, z))
 
 
 @node("goals.length", outputs={"goal": _GOAL})

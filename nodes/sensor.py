@@ -48,10 +48,7 @@ class SensorIn(Node):
     def setup(self) -> None:
         self.link = _link.acquire(self.params["device"])
         self.link.subscribe(int(self.params["period_ms"]))
-        try:
-            self.link.wait_connected(float(self.params["connect_timeout"]))
-        except _link.LinkError:
-            pass                                # reported by compute, on the node
+        _link.await_handshake(self.link, float(self.params["connect_timeout"]))
 
     def tick(self, dt: float) -> bool:
         return True

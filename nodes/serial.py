@@ -62,10 +62,7 @@ class SerialOut(Node):
         self.link = _link.acquire(self.params["device"], **_link_options(self.params))
         self._stopped = False
         self._acks: collections.deque[tuple[float, int]] = collections.deque()
-        try:
-            self.link.wait_connected(float(self.params["connect_timeout"]))
-        except _link.LinkError:
-            pass                                # reported by compute, on the node
+        _link.await_handshake(self.link, float(self.params["connect_timeout"]))
         if self.link.watchdog_ms != self.params["watchdog_ms"]:
             self.link.set_watchdog(int(self.params["watchdog_ms"]))
 

@@ -96,11 +96,11 @@ from __future__ import annotations
 
 import functools
 import math
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
-from flowgraph.node import Input, Node, Output, Param
+from flowgraph.node import Node, Output, Param
 
 from .structure import Structure, material_EA
 
