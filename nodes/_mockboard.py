@@ -14,9 +14,10 @@ Model
 - **Tendons** (the same convention as ``graphs/live_track.yaml``): a positive step pays tendon
   out; ``dL_i = steps_i / (steps_per_rev * microsteps) * 2 pi * winder_radius`` (defaults 200
   steps/rev, 16 microsteps, 10 mm winder radius).
-- **End effector**: a constant-curvature arm (Webster and Jones 2010) of rest length ``length``
-  (0.15 m) with three tendons at radius ``tendon_radius`` (0.05 m) and angles 0, 120, 240 deg.
-  With ``dL`` the tendon length changes and ``m`` their mean, the bend is
+- **End effector**: a constant-curvature arm (Webster and Jones 2010; the model of
+  :mod:`nodes._curvature`, extensible) of rest length ``length`` (0.15 m) with three tendons at
+  radius ``tendon_radius`` (0.05 m) and angles 0, 120, 240 deg.  With ``dL`` the tendon length
+  changes and ``m`` their mean, the bend is
   ``theta d (cos phi, sin phi) = -(2/3) sum_i (dL_i - m) (cos phi_i, sin phi_i)`` (the arm bends
   toward the shortened tendon) and the arc length is ``length + m``.  The tip lies at
   ``(r (1 - cos theta) cos phi, r (1 - cos theta) sin phi, r sin theta)`` with ``r = s / theta``;
@@ -53,6 +54,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from . import _serialproto as sp
+from ._curvature import arc_frame, arc_position, fit_tendons
 
 __all__ = ["MockBoard", "Axis", "Kinematics", "raycast", "main"]
 
@@ -115,7 +117,11 @@ class Axis:
 
 @dataclass
 class Kinematics:
-    """Steps -> tendon length changes -> constant-curvature tip pose (see the module docstring)."""
+    """Steps -> tendon length changes -> constant-curvature tip pose (see the module docstring).
+
+    The arc is :mod:`nodes._curvature`'s model of an extensible segment: the tendons' common-mode
+    change lengthens the arc.
+    """
 
     length: float = 0.15
     tendon_radius: float = 0.05
@@ -135,20 +141,10 @@ class Kinematics:
         ([0.0, 0.0, 0.15], [0.0, 0.0, 1.0])
         """
         dL = self.tendon_dL(steps)
-        m = dL.mean()
-        c = np.cos(self.angles)
-        s = np.sin(self.angles)
-        bx = -(2.0 / 3.0) * float(np.dot(dL - m, c)) / self.tendon_radius
-        by = -(2.0 / 3.0) * float(np.dot(dL - m, s)) / self.tendon_radius
-        theta, phi = math.hypot(bx, by), math.atan2(by, bx)
-        arc = max(self.length + m, 1e-6)
-        if theta < 1e-9:
-            return np.array([0.0, 0.0, arc]), np.array([0.0, 0.0, 1.0])
-        r = arc / theta
-        x = r * (1 - math.cos(theta))
-        pos = np.array([x * math.cos(phi), x * math.sin(phi), r * math.sin(theta)])
-        direction = np.array([math.sin(theta) * math.cos(phi), math.sin(theta) * math.sin(phi), math.cos(theta)])
-        return pos, direction
+        # the bend from the tendons' fit; their common mode stretches the arc (never below 1 um)
+        theta, phi, extension, _ = fit_tendons(dL, self.tendon_radius, self.angles)
+        arc = max(self.length + float(extension), 1e-6)
+        return arc_position(theta, phi, arc), arc_frame(theta, phi)[:, 2]
 
 
 def _moller_trumbore(tris: np.ndarray, origin: np.ndarray, direction: np.ndarray) -> float:
