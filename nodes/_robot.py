@@ -73,11 +73,10 @@ __all__ = ["TendonRobot", "RobotSolver", "RobotState", "Pose", "IKResult", "inve
 def newell_normal(points: np.ndarray) -> np.ndarray:
     """Unit normal of a polygon (k x 3, in order) by Newell's method: right-handed with the ring order."""
     p = np.asarray(points, float)
-    q = np.roll(p, -1, axis=0)
-    n = np.array([np.sum((p[:, 1] - q[:, 1]) * (p[:, 2] + q[:, 2])),
-                  np.sum((p[:, 2] - q[:, 2]) * (p[:, 0] + q[:, 0])),
-                  np.sum((p[:, 0] - q[:, 0]) * (p[:, 1] + q[:, 1]))])
-    norm = float(np.linalg.norm(n))
+    q = np.concatenate([p[1:], p[:1]])
+    d, s = p - q, p + q
+    n = np.array([d[:, 1] @ s[:, 2], d[:, 2] @ s[:, 0], d[:, 0] @ s[:, 1]])
+    norm = math.sqrt(float(n @ n))
     if norm == 0.0:
         raise ValueError("a plate's nodes are collinear: it has no normal")
     return n / norm
@@ -301,8 +300,9 @@ class TendonRobot:
         nrm = newell_normal(p)
         ex = p[0] - c
         ex = ex - nrm * (ex @ nrm)
-        ex /= np.linalg.norm(ex)
-        frame = np.column_stack([ex, np.cross(nrm, ex), nrm])
+        ex /= math.sqrt(float(ex @ ex))
+        ey = np.array([nrm[1] * ex[2] - nrm[2] * ex[1], nrm[2] * ex[0] - nrm[0] * ex[2], nrm[0] * ex[1] - nrm[1] * ex[0]])
+        frame = np.column_stack([ex, ey, nrm])
         theta, phi, a, b = pose_angles(nrm)
         return Pose(position=c + self.tool_offset * nrm, normal=nrm, frame=frame, tilt=theta, direction=phi,
                     alpha=a, beta=b)
@@ -336,6 +336,12 @@ class RobotState:
     tendon_lengths: np.ndarray
     tendon_strains: np.ndarray      # dL / L of each tendon path vs its form-found length
     tendon_tensions: np.ndarray
+
+    @property
+    def pose_vector(self) -> np.ndarray:
+        """[x, y, z, alpha, beta] of this state (see TendonRobot.pose_vector)."""
+        q = self.pose
+        return np.array([q.position[0], q.position[1], q.position[2], q.alpha, q.beta])
 
     @property
     def max_cable_strain(self) -> float:
@@ -457,7 +463,7 @@ class RobotSolver:
     def jacobian(self, state: RobotState, method: str = "analytic", step: float = 1e-6) -> np.ndarray:
         """d[x, y, z, alpha, beta] / d(dL): 5 x t (metres and radians per metre)."""
         robot = self.robot
-        p0 = robot.pose_vector(state.points)
+        p0 = state.pose_vector
         J = np.zeros((5, robot.tendon_count))
         if method == "analytic":
             X = self.sensitivity(state)
@@ -472,7 +478,7 @@ class RobotSolver:
         for t in range(robot.tendon_count):
             d = base.copy()
             d[t] -= step                                 # pulling: the side on which a just-taut tendon acts
-            J[:, t] = (p0 - robot.pose_vector(self.solve(d).points)) / step
+            J[:, t] = (p0 - self.solve(d).pose_vector) / step
         self.solve(base)                                  # leave the solver at the state
         return J
 
@@ -570,11 +576,11 @@ def inverse(solver: RobotSolver, *, position: Any = None, angles: Any = None, st
     J2 = np.full((1, t), 1.0 / t) if hold_mean else None
 
     def residuals(st: RobotState) -> tuple[np.ndarray, np.ndarray | None]:
-        e1 = (goal - robot.pose_vector(st.points))[rows] * w
+        e1 = (goal - st.pose_vector)[rows] * w
         return e1, (np.array([mean_target - float(st.dL.mean())]) if hold_mean else None)
 
     def done(st: RobotState) -> bool:
-        q = robot.pose_vector(st.points)
+        q = st.pose_vector
         ok = True
         if tp is not None:
             ok &= float(np.linalg.norm(q[:3] - tp)) <= position_tolerance
@@ -590,6 +596,7 @@ def inverse(solver: RobotSolver, *, position: Any = None, angles: Any = None, st
     limit = ""
     it = 0
     secondary_done = not hold_mean
+    early = True
     while it < max_iterations:
         reached = done(st)
         if reached and (secondary_done or abs(float(e2[0])) <= 1e-9):
@@ -607,10 +614,12 @@ def inverse(solver: RobotSolver, *, position: Any = None, angles: Any = None, st
         J1 = solver.jacobian(st, jacobian)[rows] * w[:, None]
         free = np.ones(t, bool)
         # first reach the target (minimum-norm steps), then use what freedom is left for the state
-        J2r, e2r = (J2, e2) if reached else (None, None)
         # a tendon carrying nothing acts only when pulled: while reaching, paying it out is a
         # one-sided constraint; once there, paying it out is free (it moves nothing)
         idle = st.tendon_tensions <= 1e-9 * max(float(st.tendon_tensions.max()), 1e-300)
+        # the secondary task joins once on target, or at once while every tendon pulls (the linear
+        # model then holds for both)
+        J2r, e2r = (J2, e2) if (reached or (early and not idle.any())) else (None, None)
         if reached:
             J1[:, idle] = 0.0
         for _ in range(t + 1):                           # active set: travel limits, idle tendons
@@ -644,6 +653,9 @@ def inverse(solver: RobotSolver, *, position: Any = None, angles: Any = None, st
             step = np.where(free, _prioritised_step(J1, e1, J2r, e2r, lam, free), 0.0)
         if not accepted:
             st = solver.solve(u)                         # back to the best point
+            if early and J2r is not None and not reached:
+                early = False                            # the two tasks conflict: reach first
+                continue
             if reached:
                 secondary_done = True                    # the state cannot be held any closer
                 continue
@@ -666,7 +678,7 @@ def inverse(solver: RobotSolver, *, position: Any = None, angles: Any = None, st
                 u, st = paid, st_paid
             else:
                 st = solver.solve(u)
-    q = robot.pose_vector(st.points)
+    q = st.pose_vector
     perr = float(np.linalg.norm(q[:3] - tp)) if tp is not None else math.nan
     aerr = float(np.linalg.norm(q[3:] - ta)) if ta is not None else math.nan
     reached = done(st)
