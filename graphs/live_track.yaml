@@ -1,13 +1,13 @@
 # The live loop: keep the end effector's IR sensor at a set distance from a target (a plate above).
-#   sensor.in (distance, positions) -> proportional-integral bend control -> tendon dL (constant
-#   curvature: dL_i = -bend * r_t * cos(phi_i)) -> winder steps -> serial.out (targets, latest wins),
-#   a status line every half second and a CSV time series in out/live_track.csv.
+#   sensor.in (distance, positions) -> integral bend control -> simulated IK (the tendon commands
+#   that tilt the relaxed spine's end plate to that bend, at the stiffness state's pretension) ->
+#   actuator.winder (theta = dL / r -> steps) -> serial.out (targets, latest wins), a status line
+#   every half second and a CSV time series in out/live_track.csv.
 #   flowgraph run graphs/live_track.yaml --device mock        (in-process mock board on a pty)
 #   flowgraph run graphs/live_track.yaml --device sim         (the firmware in the AVR emulator)
 #   flowgraph run graphs/live_track.yaml --device /dev/ttyACM0 --ticks 0
 # Winder convention (as the mock board's): a positive step pays tendon out,
 #   theta = dL / r_w, steps = theta / (2 pi) * steps_per_rev * microsteps.
-# Until the kinematics/IK nodes land, the bend is mapped to tendon lengths directly here.
 flowgraph: 1
 name: live_track
 description: sensor.in -> keep a set distance by bending -> winder steps -> serial.out, with status and CSV log.
@@ -27,26 +27,41 @@ nodes:
       gain: 0.5
       max_bend: 0.6
     in: {d: sense.distance, stale: sense.stale, b: {from: bend.result, delay: 1, initial: 0.0}}
+  spine: {type: tensegrity.spine, params: {n: 3, m: 3}}
+  form:
+    type: formfinding.adaptive_force_density
+    params: {prestress: 1.0}
+    in: {structure: spine.structure}
   pretension:
     type: core.value
     doc: >
-      the stiffness state: all three tendons shortened together by this much (m) raise the
-      prestress (high stiffness, e.g. 0.003) or leave it (low stiffness, 0)
-    params: {value: 0.0}
-  dL:
+      the stiffness state: all three tendons shortened together by this much (m); more is stiffer
+      (see graphs/stiffness_states.yaml); change it live with --set pretension.value=0.01
+    params: {value: 0.005}
+  robot:
+    type: kinematics.robot
+    params: {travel: [-0.05, 0.05]}
+    in: {structure: form.result, pretension: pretension.value}
+  yaw:
     type: core.expression
-    doc: tendon length changes (m) for a bend toward tendon 0 (tendons at 0, 120, 240 deg), plus the pretension
-    params: {expr: "-b * r_t * cos([0, 2 * pi / 3, 4 * pi / 3]) - pre", r_t: 0.05}
-    in: {b: bend.result, pre: pretension.value}
-  steps:
-    type: core.expression
-    doc: winder steps from tendon length changes
-    params: {expr: "round(dL / r_w / (2 * pi) * steps_per_rev * microsteps)", r_w: 0.01, steps_per_rev: 200, microsteps: 16}
-    in: {dL: dL.result}
+    doc: the controller's bend, toward tendon 1 (+x), as a yaw angle in degrees
+    params: {expr: "degrees(b)"}
+    in: {b: bend.result}
+  ik:
+    type: kinematics.simulated_ik
+    doc: the tendon commands that tilt the relaxed spine's end plate to that yaw (warm-started each tick)
+    params: {angle_tolerance: 0.05}
+    in: {robot: robot.robot, alpha: yaw.result, beta: zero.value}
+  zero: {type: core.value, params: {value: 0.0}}
+  winder:
+    type: actuator.winder
+    doc: winder steps from the tendon commands (theta = dL / r)
+    params: {radius: 0.01, steps_per_rev: 200, microsteps: 16, travel: [-0.05, 0.05]}
+    in: {dL: ik.dL}
   out:
     type: serial.out
     params: {device: mock, watchdog_ms: 1000}
-    in: {steps: steps.result}
+    in: {steps: winder.steps}
   status_row:
     type: core.expression
     doc: "[acked commands/s, latency us, errors, distance mm], refreshed every 25 ticks"
@@ -63,5 +78,5 @@ nodes:
     type: core.csv_write
     params: {path: out/live_track.csv, header: [t, p0, p1, p2, bend, pretension, setpoint, distance, latency], overwrite: true}
     in: {values: row.result}
-outputs: {distance: sense.distance, bend: bend.result, steps: steps.result, state: out.state, errors: out.errors, rows: log.rows}
+outputs: {distance: sense.distance, bend: bend.result, steps: winder.steps, dL: ik.dL, reachable: ik.reachable, state: out.state, errors: out.errors, rows: log.rows}
 run: {ticks: 100, rate: 50}
