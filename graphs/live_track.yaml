@@ -36,8 +36,9 @@ nodes:
     type: core.value
     doc: >
       the stiffness state: all three tendons shortened together by this much (m); more is stiffer
-      (see graphs/stiffness_states.yaml); change it live with --set pretension.value=0.01
-    params: {value: 0.005}
+      (see graphs/stiffness_states.yaml); 10 mm keeps every tendon taut over the bends used here,
+      which also keeps the IK at a few milliseconds a tick
+    params: {value: 0.01}
   robot:
     type: kinematics.robot
     params: {travel: [-0.05, 0.05]}
