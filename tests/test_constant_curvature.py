@@ -7,7 +7,6 @@ Ground truth is derived by hand from the arc geometry in the module docstring (W
 from __future__ import annotations
 
 import math
-import textwrap
 
 import numpy as np
 import pytest
@@ -328,20 +327,6 @@ def test_mock_board_kinematics_agrees(steps):
 
 
 # ------------------------------------------------------------------------------------ the node
-@pytest.fixture
-def load():
-    made = []
-
-    def _load(text):
-        g = flowgraph.load("flowgraph: 1\n" + textwrap.dedent(text).strip("\n") + "\n")
-        made.append(g)
-        return g
-
-    yield _load
-    for g in made:
-        g.close()
-
-
 def test_node_modes_agree_in_degrees(load):
     g = load("""
         nodes:

@@ -10,25 +10,7 @@ import textwrap
 import numpy as np
 import pytest
 
-import flowgraph
 from flowgraph import GraphValidationError, NodeError
-
-
-@pytest.fixture
-def load():
-    """flowgraph.load of dedented YAML text (or a path); every graph is closed afterwards."""
-    made = []
-
-    def _load(source, **kw):
-        if isinstance(source, str) and "\n" in source:
-            source = "flowgraph: 1\n" + textwrap.dedent(source).strip("\n") + "\n"
-        g = flowgraph.load(source, **kw)
-        made.append(g)
-        return g
-
-    yield _load
-    for g in made:
-        g.close()
 
 
 def solved(load, text):

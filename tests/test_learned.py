@@ -9,7 +9,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import flowgraph
 from nodes._learned import (DATA_FILE, PolynomialModel, linear_map, load_training, monomial_exponents, monomials,
                             rmse, select_degree, split)
 
@@ -198,22 +197,6 @@ def test_select_degree_prefers_three_here(data):
 
 
 # ------------------------------------------------------------------------------------- the node
-@pytest.fixture
-def load():
-    made = []
-
-    def _load(source):
-        if isinstance(source, str):
-            source = "flowgraph: 1\n" + textwrap.dedent(source).strip("\n") + "\n"
-        g = flowgraph.load(source)
-        made.append(g)
-        return g
-
-    yield _load
-    for g in made:
-        g.close()
-
-
 def test_node_on_the_shipped_data(load, data):
     g = load("""
         nodes:

@@ -13,29 +13,11 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-import flowgraph
 from nodes import plot
 from nodes.plot import (ALPHA_LABEL, BETA_LABEL, regular_grid, sample_layout, save_figure, strain_figure,
                         workspace_figure)
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-@pytest.fixture
-def load():
-    """flowgraph.load of dedented YAML text (or a path); every graph is closed afterwards."""
-    made = []
-
-    def _load(source, **kw):
-        if isinstance(source, str) and "\n" in source:
-            source = "flowgraph: 1\n" + textwrap.dedent(source).strip("\n") + "\n"
-        g = flowgraph.load(source, **kw)
-        made.append(g)
-        return g
-
-    yield _load
-    for g in made:
-        g.close()
 
 
 def png_size(path) -> tuple[int, int]:

@@ -6,7 +6,6 @@ per turn, and one turn winds 2 pi r = 62.83 mm, so a step is 19.635 um.
 from __future__ import annotations
 
 import math
-import textwrap
 
 import numpy as np
 import pytest
@@ -89,20 +88,6 @@ def test_non_finite_dL_is_an_error(w):
 
 
 # ------------------------------------------------------------------------------------ the node
-@pytest.fixture
-def load():
-    made = []
-
-    def _load(text):
-        g = flowgraph.load("flowgraph: 1\n" + textwrap.dedent(text).strip("\n") + "\n")
-        made.append(g)
-        return g
-
-    yield _load
-    for g in made:
-        g.close()
-
-
 def test_node_round_trip_in_a_graph(load):
     g = load("""
         nodes:
