@@ -31,5 +31,4 @@ nodes:
 outputs:
   csv: sweep.file
   figures: plot.files
-  reachable: sweep.reachable
 run: {ticks: 1}

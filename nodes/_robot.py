@@ -46,13 +46,14 @@ Around an equilibrium it gives, without further solves:
   and the end plate's **compliance**: a force F shared equally by the plate's
   nodes moves its centroid by C F, C = G^T K^-1 G.
 
-:func:`inverse` is the simulated inverse kinematics: damped least squares
-(Levenberg-Marquardt steps with an adaptive damping) on that Jacobian, with the
-travel limits as an active set (a tendon at a limit that the step pushes
-further drops out of the step), the cable strain limit by backtracking, and an
-orientation-only target made square by holding the mean tendon command at the
-state's (the stiffness state is kept while bending).  It reports the residual
-error and whether the target was reached, and why not.
+:func:`inverse` is the simulated inverse kinematics.  It first reaches the target by
+Levenberg-Marquardt steps on that Jacobian: the travel limits form an active set, a tendon that
+carries nothing is one-sided (its slack is taken up first, it is never paid out to push), and the
+cable strain limit is kept by backtracking.  An orientation target leaves one tendon combination
+free; Newton steps along the solutions then bring the mean command to the stiffness state's, and
+where that would need a tendon to push, that tendon's zero tension takes the mean's place and the
+mean is made up by paying it out (it then carries nothing and moves nothing).  It reports the
+residual error and whether the target was reached, and why not.
 """
 from __future__ import annotations
 
@@ -460,6 +461,28 @@ class RobotSolver:
                 X[free] = np.linalg.lstsq(K.toarray(), B, rcond=None)[0]
         return X.reshape(state.points.shape + (self.robot.tendon_count,))
 
+    def tension_jacobian(self, state: RobotState) -> np.ndarray:
+        """dT/d(dL): t x t, each taut tendon's tension change per metre of command (slack: zero)."""
+        robot = self.robot
+        X = self.sensitivity(state)
+        x = state.points
+        L0 = robot.rest0 + state.dL
+        D = np.zeros((robot.tendon_count, robot.tendon_count))
+        for j, p in enumerate(robot.paths):
+            L = state.tendon_lengths[j]
+            if L < L0[j] * (1.0 - 1e-9):
+                continue
+            d = x[p[1:]] - x[p[:-1]]
+            uvec = d / np.linalg.norm(d, axis=1)[:, None]
+            g = np.zeros((len(p), 3))
+            g[:-1] -= uvec
+            g[1:] += uvec
+            dL_du = np.einsum("pk,pki->i", g, X[p])          # path length change per command
+            k = robot.EA[j] / L0[j]
+            D[j] = k * dL_du
+            D[j, j] -= robot.EA[j] * L / L0[j] ** 2            # its own rest length: T = EA (L / L0 - 1)
+        return D
+
     def jacobian(self, state: RobotState, method: str = "analytic", step: float = 1e-6) -> np.ndarray:
         """d[x, y, z, alpha, beta] / d(dL): 5 x t (metres and radians per metre)."""
         robot = self.robot
@@ -523,22 +546,68 @@ class IKResult:
     message: str
 
 
-def _prioritised_step(J1: np.ndarray, e1: np.ndarray, J2: np.ndarray | None, e2: np.ndarray | None, lam: float,
-                      free: np.ndarray) -> np.ndarray:
-    """Task-priority damped least squares (Nakamura; Chiaverini): J1 du = e1 first, damped by lam; then
-    J2 du = e2 as far as possible within J1's null space.  Only the ``free`` tendons move."""
-    du = np.zeros(len(free))
-    A = J1[:, free]
-    if not A.shape[1]:
-        return du
-    step = A.T @ np.linalg.solve(A @ A.T + lam ** 2 * np.eye(A.shape[0]), e1)
-    if J2 is not None:
-        Ap = np.linalg.pinv(A, rcond=1e-8)
-        N = np.eye(A.shape[1]) - Ap @ A
-        B = J2[:, free] @ N
-        step = step + N @ (np.linalg.pinv(B, rcond=1e-8) @ (e2 - J2[:, free] @ step))
-    du[free] = step
-    return du
+# An orientation target leaves one tendon combination free: it holds the stiffness state's mean
+# command, to MEAN_TOLERANCE (m).
+MEAN_TOLERANCE = 1e-7
+_IDLE = 1e-9                   # a tension below this fraction of the largest counts as none
+
+
+def _damped(A: np.ndarray, e: np.ndarray, lam: float) -> np.ndarray:
+    """argmin |A x - e|^2 + lam^2 |x|^2 (a least-squares solve of the stacked system: no singular normal matrix)."""
+    n = A.shape[1]
+    if not n:
+        return np.zeros(0)
+    return np.linalg.lstsq(np.vstack([A, lam * np.eye(n)]), np.concatenate([e, np.zeros(n)]), rcond=None)[0]
+
+
+def _idle(st: RobotState) -> np.ndarray:
+    return st.tendon_tensions <= _IDLE * max(float(st.tendon_tensions.max()), 1e-300)
+
+
+def _hold_mean(solver: RobotSolver, u: np.ndarray, st: RobotState, mean_target: float, error: Any, done: Any,
+               jacobian: str, iterations: int = 12) -> tuple[np.ndarray, RobotState, int]:
+    """Move along the solutions of an orientation target to the state's mean command (see inverse)."""
+    robot = solver.robot
+    t = robot.tendon_count
+    lo, hi = robot.travel
+    it = 0
+    for it in range(1, iterations + 1):
+        em = mean_target - float(u.mean())
+        if abs(em) <= MEAN_TOLERANCE:
+            break
+        idle = _idle(st)
+        if idle.any() and em > 0:
+            # paying out what carries nothing moves nothing: the mean is made up there
+            paid = np.where(idle, np.minimum(u + em * t / idle.sum(), hi), u)
+            st_paid = solver.solve(paid)
+            if done(st_paid):
+                u, st = paid, st_paid
+            break
+        J = solver.jacobian(st, jacobian)[3:5] * robot.height
+        A = np.vstack([J, np.full((1, t), 1.0 / t)])
+        rhs = np.concatenate([error(st), [em]])
+        step = _damped(A, rhs, 1e-9)
+        # a tendon cannot push: if the step would take a tension below zero, hold that tension at zero
+        DT = solver.tension_jacobian(st)
+        Tn = st.tendon_tensions + DT @ step
+        k = int(np.argmin(Tn)) if np.any(Tn < 0) else -1
+        if k >= 0:
+            step = _damped(np.vstack([J, DT[k]]), np.concatenate([error(st), [-st.tendon_tensions[k]]]), 1e-9)
+        accepted = False
+        for _ in range(8):
+            trial = np.clip(u + step, lo, hi)
+            st_try = solver.solve(trial)
+            closer = (st_try.tendon_tensions[k] < st.tendon_tensions[k] if k >= 0
+                      else abs(mean_target - float(trial.mean())) < abs(em))
+            if st_try.max_cable_strain <= robot.strain_limit and done(st_try) and closer:
+                accepted = True
+                break
+            step = 0.5 * step
+        if not accepted:
+            st = solver.solve(u)
+            break
+        u, st = trial, st_try
+    return u, st, it
 
 
 def inverse(solver: RobotSolver, *, position: Any = None, angles: Any = None, start: Any = None,
@@ -547,10 +616,16 @@ def inverse(solver: RobotSolver, *, position: Any = None, angles: Any = None, st
     """Tendon commands dL whose relaxed pose reaches ``position`` (m, base frame) and/or ``angles``
     ((alpha, beta), rad), by damped least squares on the Jacobian with travel and strain limits.
 
-    An orientation-only target leaves one combination of the tendons free: it is used, with lower
-    priority, to hold the mean command at the stiffness state's (bending without changing the
-    state), as far as the tendons allow (a tendon cannot push: when the state's pretension is too
-    low for the bend, the released tendons stay just taut and the mean drifts).
+    1. **Reach**: Levenberg-Marquardt steps on the pose error.  A tendon that carries nothing
+       acts only when pulled: its slack is taken up first (the same equilibrium) so that its
+       pull-side column is seen, and a step that would pay it out holds it instead.  Tendons at
+       a travel limit that the step pushes further are held too (an active set); the cable
+       strain limit is kept by backtracking.
+    2. **Hold the state** (orientation targets only, which leave one tendon combination free):
+       Newton steps on the square system [orientation, mean command] along the solutions, to the
+       stiffness state's mean command.  When that would take a tendon's tension below zero (a
+       tendon cannot push), the tendon's zero tension replaces the mean equation, and the mean is
+       then made up by paying out that tendon, which then moves nothing.
     """
     robot = solver.robot
     t = robot.tendon_count
@@ -571,13 +646,10 @@ def inverse(solver: RobotSolver, *, position: Any = None, angles: Any = None, st
     if ta is not None:
         goal[3:] = ta
     w = np.array([1.0, 1.0, 1.0, H, H])[rows]            # angle errors weighted as arc lengths at the tip
-    hold_mean = tp is None                               # orientation only: keep the stiffness state
     mean_target = float(robot.neutral.mean())
-    J2 = np.full((1, t), 1.0 / t) if hold_mean else None
 
-    def residuals(st: RobotState) -> tuple[np.ndarray, np.ndarray | None]:
-        e1 = (goal - st.pose_vector)[rows] * w
-        return e1, (np.array([mean_target - float(st.dL.mean())]) if hold_mean else None)
+    def error(st: RobotState) -> np.ndarray:
+        return (goal - st.pose_vector)[rows] * w
 
     def done(st: RobotState) -> bool:
         q = st.pose_vector
@@ -588,96 +660,70 @@ def inverse(solver: RobotSolver, *, position: Any = None, angles: Any = None, st
             ok &= float(np.linalg.norm(q[3:] - ta)) <= angle_tolerance
         return bool(ok) and st.converged
 
+    def limited(step: np.ndarray, u: np.ndarray, hold: np.ndarray) -> np.ndarray:
+        """Tendons a step may not move: at a travel limit it pushes against, or idle and paid out."""
+        return (((u <= lo + 1e-12) & (step < 0)) | ((u >= hi - 1e-12) & (step > 0)) | (hold & (step > 0)))
+
     u = robot.neutral if start is None else np.clip(robot.command(start, "start"), lo, hi)
     solves0 = solver.solves
     st = solver.solve(u)
-    e1, e2 = residuals(st)
+    e = error(st)
+    cost = float(e @ e)
     lam = damping * max(H, 1e-9)
     limit = ""
     it = 0
-    secondary_done = not hold_mean
-    early = True
-    while it < max_iterations:
-        reached = done(st)
-        if reached and (secondary_done or abs(float(e2[0])) <= 1e-9):
-            break
+    # -- 1. reach ------------------------------------------------------------------------------
+    while not done(st) and it < max_iterations:
         it += 1
-        # a slack tendon has no effect, so no gradient: take its slack up first (the same
-        # equilibrium), then its pull side of the Jacobian is seen
         taut_at = np.maximum(st.tendon_lengths - robot.rest0, lo)
         slack = u > taut_at + 1e-9 * robot.rest0
-        if slack.any() and not reached:
+        if slack.any():
             u = np.where(slack, taut_at, u)
             st = solver.solve(u)
-            e1, e2 = residuals(st)
-        c1, c2 = float(e1 @ e1), (float(e2 @ e2) if hold_mean else 0.0)
-        J1 = solver.jacobian(st, jacobian)[rows] * w[:, None]
+            e = error(st)
+            cost = float(e @ e)
+        J = solver.jacobian(st, jacobian)[rows] * w[:, None]
+        idle = _idle(st)
         free = np.ones(t, bool)
-        # first reach the target (minimum-norm steps), then use what freedom is left for the state
-        # a tendon carrying nothing acts only when pulled: while reaching, paying it out is a
-        # one-sided constraint; once there, paying it out is free (it moves nothing)
-        idle = st.tendon_tensions <= 1e-9 * max(float(st.tendon_tensions.max()), 1e-300)
-        # the secondary task joins once on target, or at once while every tendon pulls (the linear
-        # model then holds for both)
-        J2r, e2r = (J2, e2) if (reached or (early and not idle.any())) else (None, None)
-        if reached:
-            J1[:, idle] = 0.0
-        for _ in range(t + 1):                           # active set: travel limits, idle tendons
-            step = _prioritised_step(J1, e1, J2r, e2r, lam, free)
-            push = (((u <= lo + 1e-12) & (step < 0)) | ((u >= hi - 1e-12) & (step > 0))
-                    | (idle & (step > 0) & (not reached)))
-            if not (push & free).any():
+        for _ in range(t + 1):                           # the active set
+            step = np.zeros(t)
+            step[free] = _damped(J[:, free], e, lam)
+            held = limited(step, u, idle) & free
+            if not held.any():
                 break
-            free &= ~push
+            free &= ~held
         if not np.any(step):
             limit = "travel"
             break
         accepted = False
-        # the primary error must drop; once it is within tolerance, the secondary must drop
         for _ in range(12):                              # backtrack, within the strain limit
             trial = np.clip(u + step, lo, hi)
             st_try = solver.solve(trial)
-            e1t, e2t = residuals(st_try)
-            c1t, c2t = float(e1t @ e1t), (float(e2t @ e2t) if hold_mean else 0.0)
+            e_try = error(st_try)
+            c_try = float(e_try @ e_try)
             if st_try.max_cable_strain > robot.strain_limit:
                 limit = "strain"
                 step *= 0.5
                 continue
-            if (c1t < c1) if not reached else (done(st_try) and c2t < c2):
+            if c_try < cost:
                 accepted = True
                 break
-            if reached:
-                step *= 0.5                              # the secondary: shorter, still on target
-                continue
             lam *= 4.0
-            step = np.where(free, _prioritised_step(J1, e1, J2r, e2r, lam, free), 0.0)
+            step = np.zeros(t)
+            step[free] = _damped(J[:, free], e, lam)
         if not accepted:
             st = solver.solve(u)                         # back to the best point
-            if early and J2r is not None and not reached:
-                early = False                            # the two tasks conflict: reach first
-                continue
-            if reached:
-                secondary_done = True                    # the state cannot be held any closer
-                continue
             limit = limit or "no progress"
             break
-        u, st, e1, e2 = trial, st_try, e1t, e2t
+        u, st, e, cost = trial, st_try, e_try, c_try
         lam = max(lam / 3.0, 1e-9 * H)
         limit = ""
         if np.any((u <= lo + 1e-12) | (u >= hi - 1e-12)) and not done(st):
             limit = "travel"
-    if hold_mean and done(st):
-        # what the state's mean still lacks can be paid out on tendons that carry nothing (slack or
-        # just taut): the pose stays, and the command keeps the state's mean as the data's L1+L2+L3=0
-        deficit = mean_target - float(u.mean())
-        idle = st.tendon_tensions <= 1e-9 * max(float(st.tendon_tensions.max()), 1e-300)
-        if deficit > 1e-12 and idle.any():
-            paid = np.where(idle, np.minimum(u + deficit * t / idle.sum(), hi), u)
-            st_paid = solver.solve(paid)
-            if done(st_paid):
-                u, st = paid, st_paid
-            else:
-                st = solver.solve(u)
+    # -- 2. hold the stiffness state ---------------------------------------------------------
+    if tp is None and done(st):
+        u, st, extra = _hold_mean(solver, u, st, mean_target, error, done, jacobian)
+        it += extra
     q = st.pose_vector
     perr = float(np.linalg.norm(q[:3] - tp)) if tp is not None else math.nan
     aerr = float(np.linalg.norm(q[3:] - ta)) if ta is not None else math.nan

@@ -80,6 +80,32 @@ def test_analytic_jacobian_matches_finite_differences_of_full_solves(robot):
         assert np.abs(Ja - Jc).max() <= 1e-4 * np.abs(Jc).max()
 
 
+def test_tension_jacobian_matches_finite_differences_of_full_solves(robot):
+    s = RobotSolver(robot)
+    st = s.solve(robot.neutral + np.array([-0.004, 0.001, 0.002]))
+    assert np.all(st.tendon_tensions > 0)
+    D = s.tension_jacobian(st)
+    h = 1e-7
+    for t in range(3):
+        e = np.zeros(3)
+        e[t] = h
+        fd = (s.solve(st.dL + e).tendon_tensions - s.solve(st.dL - e).tendon_tensions) / (2 * h)
+        np.testing.assert_allclose(D[:, t], fd, rtol=1e-4, atol=1e-6 * np.abs(D).max())
+
+
+def test_orientation_ik_holds_the_state_and_lets_a_released_tendon_go(robot):
+    """Bending far at a low pretension releases one tendon entirely: it carries nothing and the state's
+    mean command is made up by paying it out; a small bend keeps all three pulling."""
+    s = RobotSolver(robot)
+    small = inverse(s, angles=[math.radians(3), 0.0])
+    assert small.reachable and np.all(small.state.tendon_tensions > 0)
+    assert small.dL.mean() == pytest.approx(-robot.pretension, abs=1e-7)
+    far = inverse(s, angles=[math.radians(-15), math.radians(-10)])
+    assert far.reachable and far.dL.mean() == pytest.approx(-robot.pretension, abs=1e-7)
+    T = far.state.tendon_tensions
+    assert T.min() <= 1e-9 * T.max() < T.max()
+
+
 def test_tangent_stiffness_symmetric_psd_and_the_derivative_of_the_forces(robot):
     s = RobotSolver(robot)
     st = s.solve(robot.neutral + np.array([-0.004, 0.001, 0.002]))
