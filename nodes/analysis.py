@@ -103,23 +103,31 @@ def strain_sweep(solver: RobotSolver, alpha: np.ndarray, beta: np.ndarray, *, me
     """Solve every (alpha, beta) of the grid (degrees) and record tendon and member strains (eps = dL / L)."""
     robot = solver.robot
     st = robot.structure
+    names = st.member_names()
+    t = robot.tendon_count
+    groups = None
     if members == "cables":
         sel = np.flatnonzero(robot.cable_mask())
     elif members == "all":
         sel = np.arange(len(st.members))
+    elif members == "groups":
+        sel = np.flatnonzero(robot.cable_mask())
+        gnames = sorted({st.groups[i] for i in sel}, key=[st.groups[i] for i in sel].index)
+        # (members x groups) averaging matrix: each group's mean strain
+        groups = np.array([[st.groups[i] == g for g in gnames] for i in sel], float)
+        groups /= groups.sum(0)
     elif members == "none":
         sel = np.zeros(0, np.int64)
     else:
-        raise ValueError(f"param 'members': expected 'cables', 'all' or 'none', got {members!r}")
-    names = st.member_names()
-    t = robot.tendon_count
-    labels = [f"L{i + 1}" for i in range(t)] + [f"{st.groups[i]} {names[i]}" for i in sel]
+        raise ValueError(f"param 'members': expected 'cables', 'groups', 'all' or 'none', got {members!r}")
+    member_labels = gnames if groups is not None else [f"{st.groups[i]} {names[i]}" for i in sel]
+    labels = [f"L{i + 1}" for i in range(t)] + list(member_labels)
     A, B = np.meshgrid(alpha, beta, indexing="ij")
     A[1::2] = A[1::2, ::-1]                 # serpentine: each row starts next to where the last ended
     B[1::2] = B[1::2, ::-1]
     a, b = A.reshape(-1), B.reshape(-1)
     K = len(a)
-    out = np.full((K, t + len(sel)), np.nan)
+    out = np.full((K, len(labels)), np.nan)
     dls = np.full((K, t), np.nan)
     ok = np.zeros(K, bool)
     err = np.full(K, np.nan)
@@ -145,7 +153,8 @@ def strain_sweep(solver: RobotSolver, alpha: np.ndarray, beta: np.ndarray, *, me
         err[k] = math.degrees(math.hypot(state.pose.alpha - ar, state.pose.beta - br))
         dls[k] = u
         out[k, :t] = state.tendon_strains
-        out[k, t:] = state.member_strains[sel]
+        ms = state.member_strains[sel]
+        out[k, t:] = ms @ groups if groups is not None else ms
         if progress is not None:
             progress.update()
     return SweepResult(alpha=a, beta=b, strains=out, labels=labels, dL=dls, reachable=ok, angle_error=err)
@@ -160,7 +169,8 @@ class StrainSweep(Node):
     beta_range = Param([-20.0, 20.0, 9], type=list, unit="deg", doc="pitch values: [min, max, count] or a list")
     method = Param("ik", type=str, choices=("ik", "constant_curvature"),
                    doc="ik: simulated IK to each orientation; constant_curvature: its tendon command, relaxed")
-    members = Param("cables", type=str, choices=("cables", "all", "none"), doc="which members' strains to record")
+    members = Param("cables", type=str, choices=("cables", "groups", "all", "none"),
+                    doc="members recorded: every cable, each cable group's mean, every member, or none")
     path = Param("", type=str, doc="CSV file to write (relative to the graph file); empty: none")
     progress = Param("auto", type=str, choices=("auto", "on", "off"), doc="progress bar on stderr (auto: on a terminal)")
     angle_tolerance = Param(0.1, type=float, unit="deg", doc="IK tolerance on the orientation")

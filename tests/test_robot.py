@@ -202,6 +202,11 @@ def test_strain_sweep_definitions(robot):
     st = RobotSolver(robot).solve(res.dL[k])
     L = st.tendon_lengths
     np.testing.assert_allclose(res.strains[k, :3], (L - robot.rest0) / robot.rest0, atol=1e-9)
+    # members='groups': each cable group's mean, equal to the mean of that group's columns
+    grouped = strain_sweep(RobotSolver(robot), np.array([-10.0, 0.0, 10.0]), np.array([0.0, 5.0]), members="groups")
+    assert grouped.labels == ["L1", "L2", "L3", "horizontal", "saddle", "vertical", "diagonal"]
+    saddle = [i for i, lab in enumerate(res.labels) if lab.startswith("saddle ")]
+    np.testing.assert_allclose(grouped.strains[:, 4], res.strains[:, saddle].mean(1), atol=1e-9)
     # bending toward tendon 1 (alpha > 0) shortens it: its strain is the most negative
     row = np.flatnonzero((res.alpha == 10.0) & (res.beta == 0.0))[0]
     assert res.strains[row, 0] < res.strains[row, 1] and res.strains[row, 0] < res.strains[row, 2]
