@@ -164,6 +164,8 @@ class TendonRobot:
     origin: np.ndarray = field(default_factory=lambda: np.zeros(3))
     axes: np.ndarray = field(default_factory=lambda: np.eye(3))   # rows: base x, y, z in world coordinates
     name: str = ""
+    # the neutral equilibrium, once some solver has found it: every other solver starts there
+    _neutral_points: list = field(default_factory=list, repr=False, compare=False)
 
     @classmethod
     def build(cls, structure: Structure, goals: Sequence[Goal] | None = None, *,
@@ -216,14 +218,14 @@ class TendonRobot:
         ep, bp = lookup(end_plate, "end_plate"), lookup(base_plate, "base_plate")
         ea = np.broadcast_to(np.asarray(EA, float), (len(plist),)).copy()
         if np.any(~np.isfinite(ea)) or np.any(ea <= 0):
-            raise ValueError(f"param 'EA': tendon axial stiffness must be > 0, got {ea.tolist()}")
+            raise ValueError(f"input 'EA': tendon axial stiffness must be > 0, got {ea.tolist()}")
         lo, hi = (float(v) for v in travel)
         if not lo < hi:
-            raise ValueError(f"param 'travel': expected [min, max] with min < max, got {[lo, hi]}")
+            raise ValueError(f"input 'travel': expected [min, max] with min < max, got {[lo, hi]}")
         if not lo <= -pretension <= hi:
-            raise ValueError(f"param 'pretension': {pretension} m is outside the tendon travel {[lo, hi]}")
+            raise ValueError(f"input 'pretension': {pretension} m is outside the tendon travel {[lo, hi]}")
         if not strain_limit > 0:
-            raise ValueError(f"param 'strain_limit': must be > 0, got {strain_limit}")
+            raise ValueError(f"input 'strain_limit': must be > 0, got {strain_limit}")
         # base frame: centroid of the base plate, z toward the end plate, x toward tendon 0's anchor
         origin = x[bp].mean(0)
         z = newell_normal(x[_ring_order(x, bp, x[ep].mean(0) - origin, origin)])
@@ -259,9 +261,9 @@ class TendonRobot:
         """The same robot in another stiffness state."""
         lo, hi = self.travel
         if not lo <= -pretension <= hi:
-            raise ValueError(f"param 'pretension': {pretension} m is outside the tendon travel {[lo, hi]}")
+            raise ValueError(f"input 'pretension': {pretension} m is outside the tendon travel {[lo, hi]}")
         from dataclasses import replace
-        return replace(self, pretension=float(pretension))
+        return replace(self, pretension=float(pretension), _neutral_points=[])
 
     def command(self, dL: Any, port: str = "dL") -> np.ndarray:
         """dL as a (t,) float array (one value: the same for every tendon); the message names the port."""
@@ -360,7 +362,8 @@ class RobotSolver:
         self.predict = predict
         self._sens: np.ndarray | None = None
         self.max_iterations = int(max_iterations)
-        self.relaxation = Relaxation(robot.structure.positions, list(robot.goals) + [robot.tendon_goal(robot.neutral)],
+        start = robot._neutral_points[0] if robot._neutral_points else robot.structure.positions
+        self.relaxation = Relaxation(start, list(robot.goals) + [robot.tendon_goal(robot.neutral)],
                                      mode="static", rtol=rtol, xtol=xtol)
         self._dL: np.ndarray | None = None
         self._state: RobotState | None = None
@@ -394,6 +397,8 @@ class RobotSolver:
         self._dL = d.copy()
         self._state = self._make_state(d, res)
         self._sens = None
+        if res.converged and not robot._neutral_points and np.array_equal(d, robot.neutral):
+            robot._neutral_points.append(res.points.copy())
         return self._state
 
     def restart(self) -> None:
