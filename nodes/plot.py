@@ -25,6 +25,7 @@ import fnmatch
 import math
 import os
 import secrets
+import threading
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -678,6 +679,9 @@ class Strain(Node):
     live = Param(False, type=bool, doc="one configuration per compute, kept in a rolling history")
     history = Param(2000, type=int, doc="live mode: samples kept")
     min_interval = Param(0.0, type=float, unit="s", doc="live mode: at most one rewrite per this many seconds")
+    background = Param(False, type=bool,
+                       doc="live mode: render in a worker thread so a slow figure never holds up a tick "
+                           "(the newest history is drawn; a failed write is reported at the next compute)")
     alpha = Input(access="list", unit="deg", doc="yaw of each sample (live: of this sample)")
     beta = Input(access="list", unit="deg", doc="pitch of each sample (live: of this sample)")
     strains = Input(access="list", doc="K x C strains, eps = dL / L (live: C values)")
@@ -703,6 +707,13 @@ class Strain(Node):
         self._pending = False
         self._last_write: float | None = None
         self.writes = 0
+        # background rendering: one slot holding the newest job, one worker thread
+        self._job: tuple | None = None
+        self._job_lock = threading.Lock()
+        self._wake = threading.Event()
+        self._worker: threading.Thread | None = None
+        self._stopping = False
+        self._failure: BaseException | None = None
 
     def compute(self, alpha: Any, beta: Any, strains: Any, labels: Any, select: Any) -> dict[str, Any]:
         if not self.params["live"]:
@@ -712,6 +723,9 @@ class Strain(Node):
             cols = _select_columns(names, select)
             self._render(a, b, s[:, cols], [names[k] for k in cols], current=False)
             return {"files": self._files, "samples": int(a.size)}
+        failure, self._failure = self._failure, None
+        if failure is not None:
+            raise RuntimeError(f"writing {self._target} in the background failed: {failure}") from failure
         self._append(alpha, beta, strains, labels)
         _select_columns(self._labels, select)   # fail now, naming the port, rather than at the next write
         self._selected = select
@@ -730,6 +744,15 @@ class Strain(Node):
     def close(self) -> None:
         if getattr(self, "_pending", False) and self._history:   # setup may have failed
             self._flush()
+        worker = getattr(self, "_worker", None)
+        if worker is not None:
+            self._stopping = True
+            self._wake.set()
+            worker.join()                      # the last figure is on disk when the graph stops
+            self._worker = None
+            if self._failure is not None:
+                failure, self._failure = self._failure, None
+                raise RuntimeError(f"writing {self._target} in the background failed: {failure}") from failure
 
     # -- live mode ----------------------------------------------------------------------------
     def _append(self, alpha: Any, beta: Any, strains: Any, labels: Any) -> None:
@@ -760,9 +783,35 @@ class Strain(Node):
         b = np.array([x[1] for x in self._history])
         s = np.array([x[2] for x in self._history])
         cols = _select_columns(self._labels, self._selected)
-        self._render(a, b, s[:, cols], [self._labels[k] for k in cols], current=True)
+        job = (a, b, s[:, cols], [self._labels[k] for k in cols])
+        if self.params["background"]:
+            with self._job_lock:
+                self._job = job                # a newer history replaces one not drawn yet
+            if self._worker is None:
+                self._worker = threading.Thread(target=self._draw_jobs, name=f"plot.strain {self.id}", daemon=True)
+                self._worker.start()
+            self._wake.set()
+        else:
+            self._render(*job, current=True)
         self._pending = False
         self._last_write = _clock()
+
+    def _draw_jobs(self) -> None:
+        while True:
+            self._wake.wait()
+            self._wake.clear()
+            with self._job_lock:
+                job, self._job = self._job, None
+            if job is not None:
+                try:
+                    self._render(*job, current=True)
+                except Exception as exc:       # reported on the node at its next compute (or close)
+                    self._failure = exc
+            if self._stopping:
+                with self._job_lock:
+                    if self._job is None:
+                        return
+                self._wake.set()
 
     def _render(self, a: np.ndarray, b: np.ndarray, s: np.ndarray, names: list[str], *, current: bool) -> None:
         fig = strain_figure(a, b, s, names, title=self.params["title"] or None, units=self.params["units"],

@@ -641,3 +641,47 @@ def test_workspace_node_writes_both_states(load, tmp_path):
     assert st.state == "error"
     assert "input 'workspaces' item 0 (broken): 'tips' must have shape (K, 3), got (1, 2)" in st.message
     png_size(tmp_path / "rom.png")                               # the previous image is still there
+
+
+def test_live_mode_in_the_background_never_holds_up_a_tick(load, tmp_path, monkeypatch):
+    """A slow figure (0.3 s) drawn in the worker: each tick returns at once, the newest history is drawn,
+    and at close the last figure, with every sample, is on disk."""
+    import time as _time
+
+    import nodes.plot as plot
+
+    drawn = []
+    real = plot.strain_figure
+
+    def slow(a, b, s, names, **kw):
+        _time.sleep(0.3)
+        drawn.append(len(a))
+        return real(a, b, s, names, **kw)
+
+    monkeypatch.setattr(plot, "strain_figure", slow)
+    g = load(live_graph(tmp_path / "bg", extra=", background: true"))
+    t0 = _time.perf_counter()
+    g.run(ticks=6, dt=0.1)
+    assert _time.perf_counter() - t0 < 0.3                    # no tick waited for a render
+    g.close()
+    assert drawn and drawn[-1] == 6 and len(drawn) < 6          # renders coalesced; the last has all samples
+    assert png_size(tmp_path / "bg.png")
+
+
+def test_live_mode_background_failure_is_reported_on_the_node(load, tmp_path, monkeypatch):
+    import nodes.plot as plot
+
+    def broken(*args, **kw):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(plot, "save_figure", broken)
+    g = load(live_graph(tmp_path / "bg", extra=", background: true"))
+    g.run(ticks=1, dt=0.1)
+    import time as _time
+
+    for _ in range(100):                                          # let the worker fail
+        _time.sleep(0.05)
+        g.run(ticks=1, dt=0.1)
+        if g.status("p").state == "error":
+            break
+    assert g.status("p").state == "error" and "disk full" in g.status("p").message
