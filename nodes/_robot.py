@@ -324,6 +324,16 @@ class TendonRobot:
         return np.array([k == "cable" for k in self.structure.kinds])
 
 
+def _path_gradient(x: np.ndarray, path: np.ndarray) -> np.ndarray:
+    """d(polyline length)/d(positions of its points): (len(path), 3), the unit pulls at each point."""
+    d = x[path[1:]] - x[path[:-1]]
+    u = d / np.linalg.norm(d, axis=1)[:, None]
+    g = np.zeros((len(path), 3))
+    g[:-1] -= u
+    g[1:] += u
+    return g
+
+
 # ------------------------------------------------------------------------------------------ state
 @dataclass
 class RobotState:
@@ -339,18 +349,13 @@ class RobotState:
     tendon_lengths: np.ndarray
     tendon_strains: np.ndarray      # dL / L of each tendon path vs its form-found length
     tendon_tensions: np.ndarray
+    max_cable_strain: float         # the largest elastic strain of a cable (what the strain limit bounds)
 
     @property
     def pose_vector(self) -> np.ndarray:
         """[x, y, z, alpha, beta] of this state (see TendonRobot.pose_vector)."""
         q = self.pose
         return np.array([q.position[0], q.position[1], q.position[2], q.alpha, q.beta])
-
-    @property
-    def max_cable_strain(self) -> float:
-        return float(self._cable_strain_max)
-
-    _cable_strain_max: float = 0.0
 
 
 class RobotSolver:
@@ -415,8 +420,7 @@ class RobotSolver:
         st = RobotState(dL=d.copy(), points=res.points, pose=self.robot.pose(res.points), result=res,
                         converged=res.converged, member_strains=(L - self._L_form) / self._L_form,
                         elastic_strains=elastic, tendon_lengths=tL, tendon_strains=(tL - self.robot.rest0) / self.robot.rest0,
-                        tendon_tensions=res.forces[m:])
-        st._cable_strain_max = cable_max
+                        tendon_tensions=res.forces[m:], max_cable_strain=cable_max)
         return st
 
     # -- linearisation -------------------------------------------------------------------------
@@ -434,13 +438,8 @@ class RobotSolver:
             L = state.tendon_lengths[t]
             if L < L0[t] * (1.0 - 1e-9):
                 continue                                 # slack: no effect (just taut counts: the pull side)
-            d = x[p[1:]] - x[p[:-1]]
-            u = d / np.linalg.norm(d, axis=1)[:, None]
-            g = np.zeros((len(p), 3))
-            g[:-1] -= u
-            g[1:] += u
             col = np.zeros_like(x)
-            np.add.at(col, p, g * (robot.EA[t] * L / L0[t] ** 2))
+            np.add.at(col, p, _path_gradient(x, p) * (robot.EA[t] * L / L0[t] ** 2))
             B[:, t] = col.reshape(-1)
         return B
 
@@ -477,12 +476,7 @@ class RobotSolver:
             L = state.tendon_lengths[j]
             if L < L0[j] * (1.0 - 1e-9):
                 continue
-            d = x[p[1:]] - x[p[:-1]]
-            uvec = d / np.linalg.norm(d, axis=1)[:, None]
-            g = np.zeros((len(p), 3))
-            g[:-1] -= uvec
-            g[1:] += uvec
-            dL_du = np.einsum("pk,pki->i", g, X[p])          # path length change per command
+            dL_du = np.einsum("pk,pki->i", _path_gradient(x, p), X[p])   # path length change per command
             k = robot.EA[j] / L0[j]
             D[j] = k * dL_du
             D[j, j] -= robot.EA[j] * L / L0[j] ** 2            # its own rest length: T = EA (L / L0 - 1)
