@@ -29,7 +29,9 @@ Model
 - **Temperature**: ``temperature`` (degC), or an obstacle's own temperature when the ray hits it
   (a warm target in view).
 
-Fault injection (for tests): ``drop_rate`` / ``corrupt_rate`` (random, per byte received),
+Fault injection (for tests): ``drop_rate`` / ``corrupt_rate`` (random, per byte received, at most
+one fault per line, which the checksum is sure to catch; a corruption never forges the real-time
+bytes ``!`` and ``?``, whose effect is tested on its own),
 :meth:`MockBoard.corrupt_next_commands`, :meth:`MockBoard.corrupt_next_replies`,
 :meth:`MockBoard.send_garbage`, :meth:`MockBoard.unplug` / :meth:`MockBoard.replug` (the pty
 vanishes; a replug creates a new pty at a *new* path, so hosts resolve the path again through
@@ -258,6 +260,7 @@ class MockBoard:
         self._t0 = time.monotonic()
         self._corrupt_rx = 0
         self._corrupt_tx = 0
+        self._rx_faulted = False
         self.received: list[tuple[int, str, tuple[int, ...]]] = []   # every executed command
         self.events: list[str] = []
         self.counters = {"lines": 0, "checksum_errors": 0, "errors": 0, "dropped_bytes": 0}
@@ -468,11 +471,23 @@ class MockBoard:
 
     def _receive(self, data: bytes) -> None:
         for b in data:
-            if self.drop_rate and self.rng.random() < self.drop_rate:
+            # at most one random fault per line: the XOR checksum detects any single dropped or
+            # corrupted byte, two can cancel (its documented limit, firmware/PROTOCOL.md)
+            if b == 0x0A:
+                self._rx_faulted = False
+            elif self._rx_faulted:
+                pass
+            elif self.drop_rate and self.rng.random() < self.drop_rate:
                 self.counters["dropped_bytes"] += 1
+                self._rx_faulted = True
                 continue
-            if self.corrupt_rate and self.rng.random() < self.corrupt_rate:
+            elif self.corrupt_rate and self.rng.random() < self.corrupt_rate:
+                self._rx_faulted = True
                 b ^= 0x01
+                if b in (0x21, 0x3F):
+                    # a flipped space would forge '!' (an estop, latched by design, as grbl's
+                    # real-time bytes): random faults model survivable noise, so flip another bit
+                    b ^= 0x03
             if b == 0x3F:                       # '?': immediate status
                 p = [a.steps for a in self.axes]
                 t = [a.target for a in self.axes]
