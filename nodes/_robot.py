@@ -66,7 +66,7 @@ import numpy as np
 from ._relax import Goal, Relaxation, RelaxResult, Tendon, flatten_goals
 from .structure import Structure
 
-__all__ = ["TendonRobot", "RobotSolver", "RobotState", "Pose", "IKResult", "inverse", "default_tendon_paths",
+__all__ = ["TendonRobot", "RobotSolver", "RobotState", "Pose", "IKResult", "inverse", "solver_for", "default_tendon_paths",
            "newell_normal", "pose_angles"]
 
 
@@ -275,6 +275,12 @@ class TendonRobot:
         if not np.all(np.isfinite(d)):
             raise ValueError(f"input '{port}': tendon length changes must be finite, got {d.tolist()}")
         return d
+
+    def command_or_neutral(self, dL: Any, port: str = "dL") -> np.ndarray:
+        """``command(dL)``, or the stiffness state's neutral command when dL is not given (None or [])."""
+        if dL is None or (isinstance(dL, (list, tuple)) and not len(dL)):
+            return self.neutral
+        return self.command(dL, port)
 
     def travel_violation(self, dL: np.ndarray) -> str:
         lo, hi = self.travel
@@ -527,6 +533,16 @@ class RobotSolver:
         # centroid displacement (world) -> base frame
         c = np.stack([disp[:, j].reshape(n, 3)[robot.end_plate].mean(0) for j in range(3)], axis=1)
         return robot.axes @ c
+
+
+def solver_for(holder: Any, robot: Any) -> RobotSolver:
+    """``holder``'s warm-started solver for ``robot`` (kept as ``holder._solver``; a new robot gets a new one)."""
+    if not isinstance(robot, TendonRobot):
+        raise ValueError(f"input 'robot': expected a robot from kinematics.robot, got {type(robot).__name__}")
+    s = getattr(holder, "_solver", None)
+    if s is None or s.robot is not robot:
+        s = holder._solver = RobotSolver(robot)
+    return s
 
 
 # --------------------------------------------------------------------------------- inverse kinematics

@@ -40,21 +40,11 @@ import numpy as np
 from flowgraph.node import Input, Node, Output, Param
 
 from ._progress import Progress
-from ._robot import RobotSolver, RobotState, TendonRobot, inverse
+from ._robot import RobotSolver, RobotState, TendonRobot, inverse, solver_for
 
 __all__ = ["StiffnessReport", "Workspace", "stiffness_report", "sample_workspace", "strain_sweep"]
 
 _ROBOT = Input(type=TendonRobot, doc="the robot (kinematics.robot)")
-
-
-def _solver_for(node: Any, robot: Any) -> RobotSolver:
-    """The node's warm-started solver for this robot (a new robot gets a new one)."""
-    if not isinstance(robot, TendonRobot):
-        raise ValueError(f"input 'robot': expected a robot from kinematics.robot, got {type(robot).__name__}")
-    s = getattr(node, "_solver", None)
-    if s is None or s.robot is not robot:
-        s = node._solver = RobotSolver(robot)
-    return s
 
 
 def _write_csv(path: str, header: list[str], rows: np.ndarray) -> None:
@@ -187,7 +177,7 @@ class StrainSweep(Node):
     def compute(self, robot: TendonRobot) -> dict[str, Any]:
         p = self.params
         a, b = _grid(p["alpha_range"], "alpha_range"), _grid(p["beta_range"], "beta_range")
-        solver = _solver_for(self, robot)
+        solver = solver_for(self, robot)
         enabled = {"auto": None, "on": True, "off": False}[p["progress"]]
         with Progress(len(a) * len(b), f"{self.id or 'strain_sweep'}", enabled=enabled) as bar:
             res = strain_sweep(solver, a, b, method=p["method"], members=p["members"], progress=bar,
@@ -288,8 +278,8 @@ class Stiffness(Node):
     text = Output(type=str, doc="a readable report")
 
     def compute(self, robot: TendonRobot, dL: Any) -> dict[str, Any]:
-        solver = _solver_for(self, robot)
-        command = robot.neutral if dL is None or (isinstance(dL, (list, tuple)) and not dL) else robot.command(dL)
+        solver = solver_for(self, robot)
+        command = robot.command_or_neutral(dL)
         state = solver.solve(command)
         if not state.converged:
             self.warn(f"equilibrium not converged (residual {state.result.residual:.3g} N): the stiffness is approximate")
@@ -413,7 +403,7 @@ class WorkspaceNode(Node):
         p = self.params
         if p["directions"] < 1 or p["steps"] < 1:
             raise ValueError("params 'directions' and 'steps' must be >= 1")
-        solver = _solver_for(self, robot)
+        solver = solver_for(self, robot)
         enabled = {"auto": None, "on": True, "off": False}[p["progress"]]
         with Progress(p["directions"] * p["steps"], self.id or "workspace", enabled=enabled) as bar:
             ws = sample_workspace(solver, directions=p["directions"], steps=p["steps"], progress=bar,

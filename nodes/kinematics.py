@@ -29,7 +29,7 @@ from flowgraph.node import Input, Node, Output, Param
 from ._curvature import Configuration, ConstantCurvature
 from ._learned import DATA_FILE, PolynomialModel, load_training
 from ._relax import Goal
-from ._robot import RobotSolver, RobotState, TendonRobot, inverse
+from ._robot import RobotSolver, RobotState, TendonRobot, inverse, solver_for
 from .structure import Structure
 
 __all__ = ["ConstantCurvatureNode", "Learned", "RobotNode", "Forward", "SimulatedIK"]
@@ -296,12 +296,8 @@ class Forward(_PoseOutputs):
     dL = Input(None, access="list", unit="m", doc="tendon commands from the form-found rest lengths; default: neutral")
 
     def compute(self, robot: TendonRobot, dL: Any) -> dict[str, Any]:
-        if not isinstance(robot, TendonRobot):
-            raise ValueError(f"input 'robot': expected a robot from kinematics.robot, got {type(robot).__name__}")
-        solver = getattr(self, "_solver", None)
-        if solver is None or solver.robot is not robot:
-            solver = self._solver = RobotSolver(robot)
-        command = robot.neutral if dL is None or (isinstance(dL, (list, tuple)) and not dL) else robot.command(dL)
+        solver = solver_for(self, robot)
+        command = robot.command_or_neutral(dL)
         why = robot.travel_violation(command)
         if why:
             self.warn(why)
@@ -352,17 +348,16 @@ class SimulatedIK(_PoseOutputs):
 
     def compute(self, robot: TendonRobot, target: Any, alpha: Any, beta: Any) -> dict[str, Any]:
         p = self.params
-        if not isinstance(robot, TendonRobot):
-            raise ValueError(f"input 'robot': expected a robot from kinematics.robot, got {type(robot).__name__}")
         if self._solver is None or self._solver.robot is not robot:
-            self._solver, self._last = RobotSolver(robot), None
+            self._last = None                            # a new robot: no warm start
+        solver = solver_for(self, robot)
         has_target = target is not None and not (isinstance(target, (list, tuple)) and not target)
         if (alpha is None) != (beta is None):
             raise ValueError(f"input '{'beta' if beta is None else 'alpha'}': give both alpha and beta (deg)")
         if not has_target and alpha is None:
             raise ValueError("input 'target': give a target position (m), or alpha and beta (deg)")
         angles = None if alpha is None else [math.radians(float(alpha)), math.radians(float(beta))]
-        res = inverse(self._solver, position=target if has_target else None, angles=angles, start=self._last,
+        res = inverse(solver, position=target if has_target else None, angles=angles, start=self._last,
                       position_tolerance=p["position_tolerance"], angle_tolerance=math.radians(p["angle_tolerance"]),
                       max_iterations=p["max_iterations"], damping=p["damping"], jacobian=p["jacobian"])
         if not res.reachable:
