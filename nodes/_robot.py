@@ -57,6 +57,7 @@ residual error and whether the target was reached, and why not.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Any, Sequence
@@ -140,9 +141,6 @@ class Pose:
     direction: float           # phi: the direction it tilts toward, from +x
     alpha: float               # yaw = theta cos phi
     beta: float                # pitch = theta sin phi
-
-    def angles(self) -> np.ndarray:
-        return np.array([self.alpha, self.beta])
 
 
 # ------------------------------------------------------------------------------------------ robot
@@ -257,14 +255,6 @@ class TendonRobot:
         """The stiffness state's command: every tendon shortened by the pretension."""
         return np.full(self.tendon_count, -self.pretension)
 
-    def with_state(self, pretension: float) -> "TendonRobot":
-        """The same robot in another stiffness state."""
-        lo, hi = self.travel
-        if not lo <= -pretension <= hi:
-            raise ValueError(f"input 'pretension': {pretension} m is outside the tendon travel {[lo, hi]}")
-        from dataclasses import replace
-        return replace(self, pretension=float(pretension), _neutral_points=[])
-
     def command(self, dL: Any, port: str = "dL") -> np.ndarray:
         """dL as a (t,) float array (one value: the same for every tendon); the message names the port."""
         d = np.asarray(dL, float).reshape(-1)
@@ -295,9 +285,18 @@ class TendonRobot:
         if np.any(rest <= 0):
             t = int(np.flatnonzero(rest <= 0)[0])
             raise ValueError(f"input 'dL': tendon {t} would get a rest length of {rest[t]:.4g} m (must stay > 0)")
+        return Tendon(list(self.paths), rest, self.EA, labels=self._tendon_labels)
+
+    @functools.cached_property
+    def _tendon_labels(self) -> list[str]:
         names = self.structure.names
-        labels = [f"tendon {t} {names[int(p[0])]}-{names[int(p[-1])]}" for t, p in enumerate(self.paths)]
-        return Tendon(list(self.paths), rest, self.EA, labels=labels)
+        return [f"tendon {t} {names[int(p[0])]}-{names[int(p[-1])]}" for t, p in enumerate(self.paths)]
+
+    @functools.cached_property
+    def anchors(self) -> tuple[np.ndarray, float]:
+        """The tendon anchors' angles about the primary axis (rad, from base x) and their mean distance from it (m)."""
+        a = self.to_base(np.asarray(self.structure.positions)[[int(p[0]) for p in self.paths]])
+        return np.arctan2(a[:, 1], a[:, 0]), float(np.mean(np.hypot(a[:, 0], a[:, 1])))
 
     # -- pose --------------------------------------------------------------------------------
     def to_base(self, points: np.ndarray) -> np.ndarray:
@@ -411,11 +410,6 @@ class RobotSolver:
         if res.converged and not robot._neutral_points and np.array_equal(d, robot.neutral):
             robot._neutral_points.append(res.points.copy())
         return self._state
-
-    def restart(self) -> None:
-        """Forget the warm start (the next solve starts from the form-found positions)."""
-        self.relaxation.reset(self.robot.structure.positions)
-        self._state = self._dL = self._sens = None
 
     def _make_state(self, d: np.ndarray, res: RelaxResult) -> RobotState:
         m = self._members

@@ -122,10 +122,8 @@ def strain_sweep(solver: RobotSolver, alpha: np.ndarray, beta: np.ndarray, *, me
     ok = np.zeros(K, bool)
     err = np.full(K, np.nan)
     if method == "constant_curvature":
-        x0 = np.asarray(st.positions)
-        anchors = robot.to_base(x0[[int(p[0]) for p in robot.paths]])
-        sig = np.arctan2(anchors[:, 1], anchors[:, 0])
-        d = float(np.mean(np.hypot(anchors[:, 0], anchors[:, 1]))) if tendon_radius is None else tendon_radius
+        sig, d = robot.anchors
+        d = d if tendon_radius is None else tendon_radius
     elif method != "ik":
         raise ValueError(f"param 'method': expected 'ik' or 'constant_curvature', got {method!r}")
     start = None
@@ -136,10 +134,10 @@ def strain_sweep(solver: RobotSolver, alpha: np.ndarray, beta: np.ndarray, *, me
             state, ok[k], u = r.state, r.reachable, r.dL
             start = u
         else:
-            u = robot.neutral - d * (ar * np.cos(sig) + br * np.sin(sig))
-            u = np.clip(u, *robot.travel)
+            want = robot.neutral - d * (ar * np.cos(sig) + br * np.sin(sig))
+            u = np.clip(want, *robot.travel)
             state = solver.solve(u)
-            ok[k] = state.converged and not robot.travel_violation(robot.neutral - d * (ar * np.cos(sig) + br * np.sin(sig)))
+            ok[k] = state.converged and not robot.travel_violation(want)
         err[k] = math.degrees(math.hypot(state.pose.alpha - ar, state.pose.beta - br))
         dls[k] = u
         out[k, :t] = state.tendon_strains
@@ -351,9 +349,7 @@ def sample_workspace(solver: RobotSolver, *, directions: int = 24, steps: int = 
     """Sweep differential pulls along rays in the bending plane out to the travel and strain limits."""
     robot = solver.robot
     lo, hi = robot.travel
-    x0 = np.asarray(robot.structure.positions)
-    anchors = robot.to_base(x0[[int(p[0]) for p in robot.paths]])
-    sig = np.arctan2(anchors[:, 1], anchors[:, 0])
+    sig = robot.anchors[0]
     p0 = robot.neutral
     neutral = solver.solve(p0)
     tips, tilts, cmds = [neutral.pose.position], [math.degrees(neutral.pose.tilt)], [p0]
