@@ -22,8 +22,8 @@ from pathlib import Path  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from nodes.formfinding import FormFindingError, adaptive_force_density  # noqa: E402
-from nodes.tensegrity import spine  # noqa: E402
+from flowgraph_nodes.structure.formfinding import FormFindingError, adaptive_force_density  # noqa: E402
+from flowgraph_nodes.structure.tensegrity import spine  # noqa: E402
 
 TARGET_300 = 1.0   # seconds
 

@@ -40,9 +40,9 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from nodes._robot import RobotSolver, TendonRobot, inverse  # noqa: E402
-from nodes.formfinding import adaptive_force_density  # noqa: E402
-from nodes.tensegrity import spine  # noqa: E402
+from flowgraph_nodes.robot.model import RobotSolver, TendonRobot, inverse  # noqa: E402
+from flowgraph_nodes.structure.formfinding import adaptive_force_density  # noqa: E402
+from flowgraph_nodes.structure.tensegrity import spine  # noqa: E402
 
 TARGET_MS = 20.0
 TOL = 1e-5

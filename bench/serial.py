@@ -27,8 +27,8 @@ _HERE = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
 sys.path.insert(0, str(_HERE.parent))
 
-from nodes import _link  # noqa: E402
-from nodes import _serialproto as sp  # noqa: E402
+from flowgraph_nodes.live import link as _link  # noqa: E402
+from flowgraph_nodes.live import protocol as sp  # noqa: E402
 
 BYTES_PER_S = sp.BAUDRATE / 10   # 8N1: 10 bits per byte
 TARGET_MEDIAN_MS = 5.0

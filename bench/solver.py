@@ -52,7 +52,7 @@ import scipy.sparse.linalg as spla  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from nodes._relax import Anchor, Load, Members, Relaxation  # noqa: E402
+from flowgraph_nodes.solver.relax import Anchor, Load, Members, Relaxation  # noqa: E402
 
 
 # ---------------------------------------------------------------------------------------- problems

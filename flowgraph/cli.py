@@ -11,8 +11,9 @@
     flowgraph schema                              the JSON Schema of graph files
     flowgraph COMMAND ...                         a plugin's command (entry points "flowgraph.commands")
 
-``run --device X`` sets the param ``device`` of every node that has one (the
-serial nodes: ``mock``, ``sim`` or a port such as ``/dev/ttyACM0``).
+``run --param-all NAME=VALUE`` sets the param ``NAME`` of every node that has one.  Plugins
+contribute shorthand flags for it (entry points ``flowgraph.run_options``, each a
+:class:`ParamOption`): the node library's live plugin adds ``--device X`` for ``device``.
 
 Exit codes: 0 success; 1 a node ended in error (run) or the file is invalid
 (validate); 2 the command could not start (bad file, bad arguments).
@@ -29,6 +30,7 @@ import os
 import signal
 import sys
 import time
+from dataclasses import dataclass
 from typing import Any, Sequence
 
 import yaml
@@ -40,7 +42,38 @@ from .loop import run_loop
 from .registry import Registry
 from .spec import read_graph, resolve
 
-__all__ = ["main"]
+__all__ = ["main", "ParamOption"]
+
+OPTION_GROUP = "flowgraph.run_options"
+
+
+@dataclass(frozen=True)
+class ParamOption:
+    """A flag a plugin contributes to ``flowgraph run``: ``FLAG VALUE`` is ``--param-all PARAM=VALUE``.
+
+    Declared as an entry point in the group ``flowgraph.run_options`` whose value is an instance.
+    """
+
+    flag: str
+    param: str
+    metavar: str = "VALUE"
+    help: str = ""
+
+
+def plugin_options() -> list[ParamOption]:
+    """The run flags installed plugins contribute (a broken one is skipped with a warning)."""
+    from importlib import metadata
+
+    found = []
+    for ep in metadata.entry_points(group=OPTION_GROUP):
+        try:
+            opt = ep.load()
+        except Exception as exc:  # a plugin's failure must not break the CLI
+            print(f"warning: run option {ep.name} ({ep.value}): {type(exc).__name__}: {exc}", file=sys.stderr)
+            continue
+        if isinstance(opt, ParamOption):
+            found.append(opt)
+    return found
 
 
 def _registry(args: argparse.Namespace) -> Registry:
@@ -95,27 +128,40 @@ def _log_problems(graph: Graph, seen: dict[str, tuple]) -> None:
             print(f"warning: node {nid!r} ({rn.spec.type}): {w}", file=sys.stderr)
 
 
-def _apply_device(spec: Any, registry: Registry, device: str) -> None:
-    """``--device X``: set the param ``device`` of every node whose type has one (before any node is built)."""
+def _parse_param_all(args: argparse.Namespace) -> list[tuple[str, str, Any]]:
+    """(flag as written, param, value) of every ``--param-all NAME=VALUE`` and plugin shorthand."""
+    out = []
+    for item in getattr(args, "param_all", None) or []:
+        name, sep, text = item.partition("=")
+        if not sep or not name.isidentifier():
+            raise FlowgraphError(f"--param-all {item!r}: expected NAME=VALUE")
+        out.append((f"--param-all {item}", name, yaml.safe_load(text) if text else text))
+    for opt, value in getattr(args, "plugin_params", None) or []:
+        out.append((f"{opt.flag} {value}", opt.param, value))
+    return out
+
+
+def _apply_param_all(spec: Any, registry: Registry, flag: str, param: str, value: Any) -> None:
+    """Set ``param`` on every node whose type has it (before any node is built)."""
     hits = []
     for ns in spec.nodes.values():
         try:
             node_type = registry.get(ns.type)
         except FlowgraphError:
             continue    # reported by the graph's own checks
-        if "device" in node_type.params:
-            ns.params["device"] = device
+        if param in node_type.params:
+            ns.params[param] = value
             hits.append(ns.id)
     if not hits:
-        raise FlowgraphError(f"--device {device}: no node in {spec.path or 'the graph'} has a 'device' param")
+        raise FlowgraphError(f"{flag}: no node in {spec.path or 'the graph'} has a {param!r} param")
 
 
 def cmd_run(args: argparse.Namespace) -> int:
     registry = _registry(args)
     settings = _parse_set(args.set or [])
     spec = read_graph(args.file)
-    if args.device is not None:
-        _apply_device(spec, registry, args.device)
+    for flag, param, value in _parse_param_all(args):
+        _apply_param_all(spec, registry, flag, param, value)
     graph = Graph(spec, registry)
     try:
         for target, value in settings:
@@ -333,8 +379,9 @@ def cmd_describe(args: argparse.Namespace) -> int:
     if nt.doc:
         print(nt.doc.replace("``", ""))   # reST literals read better plain in a terminal
     kind = "class node (setup, compute, close)" if nt.stateful else "function node (pure)"
-    print(f"\n{kind}" + (", time-driven (tick)" if nt.time_driven else "")
-          + f"; defined in {registry.origin(nt.name) or nt.module}")
+    origin = registry.origin(nt.name)
+    where = nt.module if not origin or origin.startswith("entry point ") else origin   # a module, or a --nodes file
+    print(f"\n{kind}" + (", time-driven (tick)" if nt.time_driven else "") + f"; defined in {where}")
     for section in ("params", "inputs", "outputs"):
         ports = d[section]
         if not ports and not (section == "inputs" and d["dynamic_ports"]):
@@ -370,6 +417,19 @@ def cmd_schema(args: argparse.Namespace) -> int:
     return 0
 
 
+class _PluginParam(argparse.Action):
+    """Collects (ParamOption, value) pairs of plugin flags in the order given."""
+
+    def __init__(self, *args: Any, option: ParamOption, **kw: Any) -> None:
+        super().__init__(*args, **kw)
+        self.option = option
+
+    def __call__(self, parser: Any, namespace: Any, values: Any, option_string: Any = None) -> None:
+        items = list(getattr(namespace, self.dest, None) or [])
+        items.append((self.option, values))
+        setattr(namespace, self.dest, items)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="flowgraph", description="Run and inspect flowgraph graph files.")
     p.add_argument("--version", action="version", version=f"flowgraph {__version__}")
@@ -390,8 +450,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--profile", action="store_true",
                    help="time every node; print the slowest at the end (in --json: a 'profile' list)")
     r.add_argument("-q", "--quiet", action="store_true", help="no node logs or run summary on stderr")
-    r.add_argument("--device", metavar="DEVICE",
-                   help="set the 'device' param of every node that has one (e.g. mock, sim, /dev/ttyACM0)")
+    r.add_argument("--param-all", action="append", metavar="NAME=VALUE",
+                   help="set the param NAME of every node that has one (repeatable; VALUE read as YAML)")
+    for opt in plugin_options():
+        r.add_argument(opt.flag, metavar=opt.metavar, dest="plugin_params", action=_PluginParam, option=opt,
+                       help=opt.help or f"set the '{opt.param}' param of every node that has one")
     with_nodes(r)
     r.set_defaults(func=cmd_run)
 

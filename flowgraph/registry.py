@@ -1,20 +1,21 @@
 """The registry of node types: one place that maps type names to :class:`NodeType`.
 
-Node types come from modules, and a module is a plugin:
+Node types come from modules, and a module is a plugin.  The engine knows no plugin by name:
 
-* the built-in ``nodes`` package: each submodule ``nodes/<prefix>.py`` holds the
-  types named ``<prefix>.*``; it is imported only when one of its types is first
-  asked for, so ``flowgraph run`` does not pay for libraries a graph never uses
-  (a type found under no module of its prefix makes the registry load them all);
-* installed distributions that declare an entry point in the group
-  ``flowgraph.nodes`` whose value is a module (``mylib.nodes``);
+* installed distributions declare entry points in the group ``flowgraph.nodes`` whose value is
+  a module or a package (``mylib.nodes``); a package contributes every public submodule, found
+  recursively (names starting with ``_`` are private and skipped).  flowgraph's own library
+  is found this way, like any other.  **An entry point's name is the type
+  prefix it provides**: the registry imports a plugin only when a type of its prefix is first
+  asked for, so ``flowgraph run`` does not pay for libraries a graph never uses.  A plugin that
+  provides several prefixes declares one entry point per prefix (with the same value); a type
+  found under no entry point of its prefix makes the registry load them all;
 * files and folders given with ``--nodes PATH`` (every ``*.py`` in a folder).
 
-A module contributes every :class:`NodeType` bound at its top level (what
-``@node`` returns) and every :class:`Node` subclass defined in it that has a
-``type_name``.  Two modules defining the same type name is an error, not a
-silent override.  A plugin that fails to import raises :class:`RegistryError`
-naming the plugin and the original exception.
+A module contributes every :class:`NodeType` bound at its top level (what ``@node`` returns) and
+every :class:`Node` subclass defined in it that has a ``type_name``.  Two modules defining the same
+type name is an error, not a silent override.  A plugin that fails to import raises
+:class:`RegistryError` naming the plugin and the original exception.
 """
 from __future__ import annotations
 
@@ -35,7 +36,6 @@ from .node import Node, NodeType, node_type_from_class
 __all__ = ["Registry", "collect_node_types", "ENTRY_POINT_GROUP"]
 
 ENTRY_POINT_GROUP = "flowgraph.nodes"
-BUILTIN_PACKAGE = "nodes"
 
 
 def collect_node_types(module: ModuleType, origin: str | None = None) -> list[NodeType]:
@@ -66,32 +66,30 @@ class Registry:
     def __init__(self) -> None:
         self._types: dict[str, NodeType] = {}
         self._origin: dict[str, str] = {}
-        self._pending_builtins: dict[str, str] = {}  # prefix -> module name, not yet imported
-        self._pending_entry_points: list[metadata.EntryPoint] = []
+        # entry points not yet imported, by name (the type prefix they provide)
+        self._pending: dict[str, list[metadata.EntryPoint]] = {}
         self._loaded_modules: set[str] = set()
 
     # -- construction -----------------------------------------------------------------------------
     @classmethod
     def default(cls, paths: Iterable[str | Path] = (), *, entry_points: bool = True) -> "Registry":
-        """The built-in nodes, installed plugins and the given plugin paths."""
+        """Installed plugins (flowgraph's own library among them) and the given plugin paths."""
         reg = cls()
-        reg.add_builtin_package(BUILTIN_PACKAGE)
         if entry_points:
-            reg._pending_entry_points = list(metadata.entry_points(group=ENTRY_POINT_GROUP))
+            reg.add_entry_points(metadata.entry_points(group=ENTRY_POINT_GROUP))
         for path in paths:
             reg.load_path(path)
         return reg
 
-    def add_builtin_package(self, package: str) -> None:
-        pkg = importlib.import_module(package)
-        for info in pkgutil.iter_modules(pkg.__path__):
-            if not info.name.startswith("_"):
-                self._pending_builtins[info.name] = f"{package}.{info.name}"
+    def add_entry_points(self, entry_points: Iterable[metadata.EntryPoint]) -> None:
+        """Plugins to import when a type of their prefix (the entry point's name) is asked for."""
+        for ep in entry_points:
+            self._pending.setdefault(ep.name, []).append(ep)
 
     def add(self, node_type: NodeType, origin: str = "") -> None:
         """Register one node type (origin names where it came from, for messages)."""
         name = node_type.name
-        # A built-in module of this prefix must be in first, or a plugin redefining one of its
+        # A plugin of this prefix must be in first, or another one redefining one of its
         # types would silently shadow it until something loads everything.
         self._load_prefix(name.split(".", 1)[0])
         if name in self._types and self._types[name] is not node_type:
@@ -107,13 +105,25 @@ class Registry:
         return types
 
     def load_module(self, name: str, origin: str | None = None) -> list[NodeType]:
+        """Import a plugin module, or a package and all its public submodules, and add their types."""
         if name in self._loaded_modules:
             return []
+        module = self._import(name, origin)
+        loaded = self.add_module(module, origin or name)
+        if hasattr(module, "__path__"):             # a package: every public submodule, recursively
+            for info in pkgutil.walk_packages(module.__path__, prefix=name + "."):
+                if any(part.startswith("_") for part in info.name.split(".")):
+                    continue
+                if info.name not in self._loaded_modules:
+                    loaded += self.add_module(self._import(info.name, origin), origin or info.name)
+        return loaded
+
+    @staticmethod
+    def _import(name: str, origin: str | None) -> ModuleType:
         try:
-            module = importlib.import_module(name)
+            return importlib.import_module(name)
         except Exception as exc:  # a plugin's own failure: name it, keep the cause
             raise RegistryError(f"could not load node plugin {origin or name}: {type(exc).__name__}: {exc}") from exc
-        return self.add_module(module, origin or name)
 
     def load_path(self, path: str | Path) -> list[NodeType]:
         """Load node types from a ``.py`` file or from every ``.py`` file in a folder."""
@@ -149,17 +159,13 @@ class Registry:
 
     # -- lookup -----------------------------------------------------------------------------------
     def _load_prefix(self, prefix: str) -> None:
-        modname = self._pending_builtins.pop(prefix, None)
-        if modname:
-            self.load_module(modname)
+        for ep in self._pending.pop(prefix, ()):
+            self.load_module(ep.value, origin=f"entry point {ep.name} ({ep.value})")
 
     def load_all(self) -> None:
-        """Import every built-in module and installed plugin (for listings and suggestions)."""
-        for prefix in list(self._pending_builtins):
-            self._load_prefix(prefix)
-        while self._pending_entry_points:
-            ep = self._pending_entry_points.pop(0)
-            self.load_module(ep.value, origin=f"entry point {ep.name} ({ep.value})")
+        """Import every installed plugin (for listings and suggestions)."""
+        while self._pending:
+            self._load_prefix(next(iter(self._pending)))
 
     def find(self, name: str) -> NodeType | None:
         """The node type called ``name``, or None."""
@@ -167,7 +173,7 @@ class Registry:
         if nt is None:
             self._load_prefix(name.split(".", 1)[0])
             nt = self._types.get(name)
-        if nt is None and (self._pending_entry_points or self._pending_builtins):
+        if nt is None and self._pending:
             # not where its prefix says: a module may hold types of other prefixes too
             self.load_all()
             nt = self._types.get(name)

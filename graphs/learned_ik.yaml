@@ -1,6 +1,6 @@
 # Model-free inverse kinematics (the paper's future work, after its companion repository): a
 # polynomial transfer function (alpha, beta) -> (L1, L2, L3), fitted to the authors' 1,000 recorded
-# Kangaroo simulations (nodes/data, CC0), used as an IK node: a configuration -> tendon length changes
+# Kangaroo simulations (nodes/robot/data, CC0), used as an IK node: a configuration -> tendon length changes
 # -> winder angles -> steps.  Prints the fit report (held-out error against the linear map it replaces).
 #   flowgraph run graphs/learned_ik.yaml
 #   flowgraph run graphs/learned_ik.yaml --set ik.degree=5 --set yaw.value=-30

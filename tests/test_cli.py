@@ -519,7 +519,7 @@ def test_describe_expression(capsys):
     lines = out.splitlines()
     assert lines[:3] == ["core.expression", "===============",
                          "A math formula of its inputs; each free variable of expr is an input port."]
-    assert "class node (setup, compute, close); defined in nodes.core" in lines
+    assert "class node (setup, compute, close); defined in flowgraph_nodes.core.nodes" in lines
     i = lines.index("params:")
     assert lines[i + 1] == "  expr           str, required  the formula, e.g. 'x * y + 1'"
     i = lines.index("inputs:")
@@ -549,7 +549,7 @@ def test_describe_csv_write(capsys):
 def test_describe_timer_shows_units_and_time_driven(capsys):
     rc, out, _ = cli(capsys, "describe", "core.timer")
     lines = out.splitlines()
-    assert "class node (setup, compute, close), time-driven (tick); defined in nodes.core" in lines
+    assert "class node (setup, compute, close), time-driven (tick); defined in flowgraph_nodes.core.nodes" in lines
     assert "  elapsed        float, unit s  time since start or reset" in lines
     assert "  reset          bool, default false  restart from zero while true" in lines
     assert "params:" not in lines
@@ -560,7 +560,7 @@ def test_describe_json(capsys):
     assert rc == 0
     d = json.loads(out)
     assert d["type"] == "core.csv_write"
-    assert d["module"] == "nodes.core"
+    assert d["module"] == "flowgraph_nodes.core.nodes"
     assert (d["stateful"], d["time_driven"], d["dynamic_ports"]) == (True, False, False)
     assert d["doc"].startswith("Append one CSV row per evaluation")
     assert d["params"] == {

@@ -13,9 +13,9 @@ import pytest
 
 import flowgraph
 from flowgraph import GraphValidationError
-from nodes._curvature import (ConstantCurvature, arc_frame, arc_position, arc_through, fit_tendons, sinc,
+from flowgraph_nodes.robot.curvature import (ConstantCurvature, arc_frame, arc_position, arc_through, fit_tendons, sinc,
                               tendon_dL)
-from nodes._mockboard import Kinematics
+from flowgraph_nodes.live.mockboard import Kinematics
 
 S0, D = 0.15, 0.05
 SIGMA = np.radians([0.0, 120.0, 240.0])

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 import flowgraph
-from nodes.formfinding import (FormFindingError, adaptive_force_density, solve_force_density, stability,
+from flowgraph_nodes.structure.formfinding import (FormFindingError, adaptive_force_density, solve_force_density, stability,
                                twist_angles)
-from nodes.structure import Structure
-from nodes.tensegrity import prism, spine
+from flowgraph_nodes.structure.model import Structure
+from flowgraph_nodes.structure.tensegrity import prism, spine
 
 
 def prism_twist(structure: Structure, n: int) -> np.ndarray:

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import flowgraph
-from nodes._relax import Anchor, Angle, Collide, Load, Members, Plane, Relaxation, Tendon, flatten_goals, pack
-from nodes.structure import Structure
+from flowgraph_nodes.solver.relax import Anchor, Angle, Collide, Load, Members, Plane, Relaxation, Tendon, flatten_goals, pack
+from flowgraph_nodes.structure.model import Structure
 
 RNG = np.random.default_rng(7)
 X6 = np.array([[0.0, 0.0, 0.0], [1.1, 0.1, -0.2], [2.0, 0.9, 0.3], [2.7, 2.1, 0.1], [1.2, 2.5, 1.4],
@@ -276,7 +276,7 @@ def _two_stage() -> Structure:
 
 
 def test_from_structure_aligns_with_the_members_and_applies_overrides():
-    from nodes.goals import from_structure
+    from flowgraph_nodes.solver.goal_nodes import from_structure
 
     s = _two_stage()
     out = from_structure.function(s, {"ring": {"prestrain": 0.25, "EA": 5.0}, "strut": {"area": 1e-6}},
@@ -301,14 +301,14 @@ def test_from_structure_aligns_with_the_members_and_applies_overrides():
     ({"ring": 3}, r"ring: expected a mapping of properties"),
 ])
 def test_from_structure_overrides_errors(overrides, message):
-    from nodes.goals import from_structure
+    from flowgraph_nodes.solver.goal_nodes import from_structure
 
     with pytest.raises(ValueError, match=message):
         from_structure.function(_two_stage(), overrides, math.nan, math.inf)
 
 
 def test_from_structure_needs_EA():
-    from nodes.goals import from_structure
+    from flowgraph_nodes.solver.goal_nodes import from_structure
 
     s = _two_stage().replace(EA=None)
     with pytest.raises(ValueError, match="input 'EA': members of group ring, strut, vertical have no EA"):
@@ -316,7 +316,7 @@ def test_from_structure_needs_EA():
 
 
 def test_tendon_node_chains_the_structures_tendons_and_applies_dL():
-    from nodes.goals import tendon
+    from flowgraph_nodes.solver.goal_nodes import tendon
 
     s = Structure(positions=[[0, 0, 0], [0, 0, 1], [0, 0.5, 2], [1, 0, 0], [1, 0, 1]],
                   members=[[1, 2], [0, 1], [3, 4]], kinds=["tendon", "tendon", "tendon"], names=list("pqrst"),

@@ -1,5 +1,5 @@
 """The physics-based kinematics and analysis nodes in graphs: what they compute is checked against the
-model run directly (nodes._robot) and against the definitions (theta = dL / r, steps per revolution);
+model run directly (flowgraph_nodes.robot.model) and against the definitions (theta = dL / r, steps per revolution);
 bad input stays on the node and names the port."""
 from __future__ import annotations
 
@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 import flowgraph
-from nodes._progress import Progress
-from nodes._robot import RobotSolver, TendonRobot, inverse
-from nodes.formfinding import adaptive_force_density
-from nodes.tensegrity import spine
+from flowgraph_nodes.core.progress import Progress
+from flowgraph_nodes.robot.model import RobotSolver, TendonRobot, inverse
+from flowgraph_nodes.structure.formfinding import adaptive_force_density
+from flowgraph_nodes.structure.tensegrity import spine
 
 HEAD = """
 flowgraph: 1

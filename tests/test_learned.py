@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from nodes._learned import (DATA_FILE, PolynomialModel, linear_map, load_training, monomial_exponents, monomials,
+from flowgraph_nodes.robot.learned import (DATA_FILE, PolynomialModel, linear_map, load_training, monomial_exponents, monomials,
                             rmse, select_degree, split)
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data" / "model-free-robotics" / "training.csv"

@@ -49,7 +49,7 @@ def test_function_node_with_several_outputs():
         return divmod(a, b)
 
     assert list(dm.outputs) == ["q", "r"] and dm.outputs["r"].doc == "remainder"
-    reg = Registry.default(entry_points=False)
+    reg = Registry.default()
     reg.add(dm)
     g = flowgraph.load("flowgraph: 1\nnodes:\n  d: {type: demo.divmod, params: {a: 17, b: 5}}\n", reg)
     g.solve()
@@ -88,7 +88,7 @@ def test_node_class_ports_params_and_lifecycle():
     nt = node_type_from_class(Acc)
     assert nt.stateful and not nt.time_driven
     assert list(nt.params) == ["gain"] and list(nt.inputs) == ["x", "reset"] and list(nt.outputs) == ["total"]
-    reg = Registry.default(entry_points=False)
+    reg = Registry.default()
     reg.add(nt)
     g = flowgraph.load("flowgraph: 1\nnodes:\n  a: {type: demo.acc, params: {gain: 3, x: 2}}\n", reg)
     g.solve()
@@ -132,7 +132,7 @@ def test_param_choices_are_checked():
         def compute(self):
             return self.params["mode"]
 
-    reg = Registry.default(entry_points=False)
+    reg = Registry.default()
     reg.add(node_type_from_class(Mode))
     with pytest.raises(flowgraph.GraphValidationError,
                        match=r"param 'mode': expected one of 'fast', 'exact', got 'slow'"):

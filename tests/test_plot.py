@@ -13,8 +13,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from nodes import plot
-from nodes.plot import (ALPHA_LABEL, BETA_LABEL, regular_grid, sample_layout, save_figure, strain_figure,
+from flowgraph_nodes.plot import figures as plot
+from flowgraph_nodes.plot.figures import (ALPHA_LABEL, BETA_LABEL, regular_grid, sample_layout, save_figure, strain_figure,
                         workspace_figure)
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -54,7 +54,7 @@ def panels(fig):
 def test_importing_the_module_loads_neither_matplotlib_nor_pyplot():
     code = textwrap.dedent("""
         import sys
-        import nodes.plot as plot
+        import flowgraph_nodes.plot.figures as plot
         print('matplotlib' in sys.modules, 'matplotlib.pyplot' in sys.modules)
         fig = plot.strain_figure([0, 10, 0, 10], [0, 0, 5, 5], [[0.0], [0.1], [-0.1], [0.2]], ['L1'])
         fig.canvas.draw()
@@ -648,7 +648,7 @@ def test_live_mode_in_the_background_never_holds_up_a_tick(load, tmp_path, monke
     and at close the last figure, with every sample, is on disk."""
     import time as _time
 
-    import nodes.plot as plot
+    import flowgraph_nodes.plot.figures as plot
 
     drawn = []
     real = plot.strain_figure
@@ -669,7 +669,7 @@ def test_live_mode_in_the_background_never_holds_up_a_tick(load, tmp_path, monke
 
 
 def test_live_mode_background_failure_is_reported_on_the_node(load, tmp_path, monkeypatch):
-    import nodes.plot as plot
+    import flowgraph_nodes.plot.figures as plot
 
     def broken(*args, **kw):
         raise OSError("disk full")

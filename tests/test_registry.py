@@ -59,28 +59,41 @@ PLUGIN = """
 
 
 # --------------------------------------------------------------------------
-# Built-ins load lazily, by prefix
+# Plugins load lazily, by prefix (the entry point's name); flowgraph's own library is one
 # --------------------------------------------------------------------------
 
 def test_builtins_are_not_imported_until_asked_for():
-    reg = Registry.default(entry_points=False)
+    """The built-in library comes through its entry points; only the asked prefix's plugin is imported."""
+    for name in [m for m in sys.modules if m.startswith("flowgraph_nodes.robot")]:
+        del sys.modules[name]
+    reg = Registry.default()
     assert reg._loaded_modules == set()
-    assert reg._pending_builtins["core"] == "nodes.core"
-    others = dict(reg._pending_builtins)
-    del others["core"]
+    assert [ep.value for ep in reg._pending["core"]] == ["flowgraph_nodes.core"]
+    assert [ep.value for ep in reg._pending["kinematics"]] == ["flowgraph_nodes.robot"]
     assert reg._types == {}
     nt = reg.get("core.value")
     assert isinstance(nt, NodeType) and nt.name == "core.value"
-    # only nodes.core was imported; any other built-in module is still pending
-    assert reg._loaded_modules == {"nodes.core"}
-    assert reg._pending_builtins == others
-    assert {nt.module for nt in reg._types.values()} == {"nodes.core"}
-    assert reg.origin("core.value") == "nodes.core"
+    # only flowgraph_nodes.core (a package: it and its public modules) was imported
+    assert reg._loaded_modules == {"flowgraph_nodes.core", "flowgraph_nodes.core.nodes",
+                                   "flowgraph_nodes.core.progress"}
+    assert "core" not in reg._pending and "kinematics" in reg._pending
+    assert "flowgraph_nodes.robot.kinematics" not in sys.modules
+    assert {nt.module for nt in reg._types.values()} == {"flowgraph_nodes.core.nodes"}
+    assert reg.origin("core.value") == "entry point core (flowgraph_nodes.core)"
+
+
+def test_the_engine_names_no_plugin():
+    """flowgraph/ holds no hard-coded library name: the built-ins are found as entry points."""
+    from pathlib import Path
+
+    engine = Path(flowgraph.__file__).parent
+    for f in engine.glob("*.py"):
+        assert "flowgraph_nodes" not in f.read_text(), f.name
 
 
 @pytest.fixture
 def fake_builtins(tmp_path, monkeypatch):
-    """A package like ``nodes`` with modules alpha, beta and _private."""
+    """A plugin package with modules alpha, beta and _private, declared under the prefixes alpha and beta."""
     pkg = tmp_path / "fgtest_builtins"
     write(pkg / "__init__.py", "")
     write(pkg / "alpha.py", """
@@ -90,7 +103,8 @@ def fake_builtins(tmp_path, monkeypatch):
         def one(x: float = 1.0) -> float:
             return x
         """)
-    write(pkg / "beta.py", """
+    write(pkg / "beta" / "__init__.py", "")
+    write(pkg / "beta" / "nodes.py", """
         from flowgraph import node
 
         @node("beta.two")
@@ -109,41 +123,44 @@ def fake_builtins(tmp_path, monkeypatch):
             return 0.0
         """)
     monkeypatch.syspath_prepend(str(tmp_path))
-    return "fgtest_builtins"
+    from importlib.metadata import EntryPoint
+
+    return [EntryPoint("alpha", "fgtest_builtins.alpha", ENTRY_POINT_GROUP),
+            EntryPoint("beta", "fgtest_builtins.beta", ENTRY_POINT_GROUP)]
 
 
-def test_only_the_module_of_the_asked_prefix_is_imported(fake_builtins):
+def test_only_the_plugin_of_the_asked_prefix_is_imported(fake_builtins):
     reg = Registry()
-    reg.add_builtin_package(fake_builtins)
-    assert reg._pending_builtins == {"alpha": "fgtest_builtins.alpha", "beta": "fgtest_builtins.beta"}
+    reg.add_entry_points(fake_builtins)
+    assert sorted(reg._pending) == ["alpha", "beta"]
     assert reg.get("alpha.one").name == "alpha.one"
     assert "fgtest_builtins.alpha" in sys.modules
     assert "fgtest_builtins.beta" not in sys.modules
     assert reg._loaded_modules == {"fgtest_builtins.alpha"}
-    # a name found under no module of its prefix makes the registry look in all of them
-    # (a module may define types of other prefixes too); nothing matches here
+    # a name found under no plugin of its prefix makes the registry look in all of them
+    # (a plugin may define types of other prefixes too); nothing matches here
     assert reg.find("gamma.three") is None
-    assert "fgtest_builtins.beta" in sys.modules
+    assert "fgtest_builtins.beta.nodes" in sys.modules
 
 
-def test_a_type_outside_its_prefix_module_is_found(fake_builtins):
+def test_a_type_outside_its_prefix_plugin_is_found(fake_builtins):
     reg = Registry()
-    reg.add_builtin_package(fake_builtins)
-    assert reg.get("delta.four").name == "delta.four"      # defined in beta.py
+    reg.add_entry_points(fake_builtins)
+    assert reg.get("delta.four").name == "delta.four"      # defined in beta/nodes.py
 
 
-def test_listing_loads_every_builtin_but_not_private_modules(fake_builtins):
+def test_listing_loads_every_plugin_but_not_private_modules(fake_builtins):
     reg = Registry()
-    reg.add_builtin_package(fake_builtins)
+    reg.add_entry_points(fake_builtins)
     assert reg.names() == ["alpha.one", "beta.two", "delta.four"]
-    assert "fgtest_builtins.beta" in sys.modules
+    assert "fgtest_builtins.beta.nodes" in sys.modules
     assert "fgtest_builtins._private" not in sys.modules
     assert list(reg) == ["alpha.one", "beta.two", "delta.four"]
     assert "beta.two" in reg and "private.hidden" not in reg and 3 not in reg
 
 
 def test_default_registry_knows_the_core_nodes():
-    reg = Registry.default(entry_points=False)
+    reg = Registry.default()
     assert [n for n in reg.names() if n.startswith("core.")] == [
         "core.csv_write", "core.expression", "core.list_item", "core.print", "core.range",
         "core.series", "core.timer", "core.value"]
@@ -154,7 +171,7 @@ def test_default_registry_knows_the_core_nodes():
 # --------------------------------------------------------------------------
 
 def test_unknown_type_suggests_close_names():
-    reg = Registry.default(entry_points=False)
+    reg = Registry.default()
     with pytest.raises(RegistryError) as info:
         reg.get("core.valeu")
     assert str(info.value).startswith("unknown node type 'core.valeu' (did you mean 'core.value'")
@@ -162,13 +179,13 @@ def test_unknown_type_suggests_close_names():
 
 
 def test_unknown_type_suggests_by_short_name():
-    reg = Registry.default(entry_points=False)
+    reg = Registry.default()
     with pytest.raises(RegistryError, match=r"^unknown node type 'zzzzzzzzzz\.print' \(did you mean 'core\.print'\?\)$"):
         reg.get("zzzzzzzzzz.print")
 
 
 def test_unknown_type_without_any_close_name():
-    reg = Registry.default(entry_points=False)
+    reg = Registry.default()
     with pytest.raises(RegistryError) as info:
         reg.get("qqq")
     assert str(info.value) == "unknown node type 'qqq'"
@@ -182,7 +199,7 @@ def test_unknown_type_without_any_close_name():
 
 def test_load_path_file_with_functions_and_classes(tmp_path):
     f = write(tmp_path / "my_nodes.py", PLUGIN)
-    reg = Registry.default(entry_points=False)
+    reg = Registry.default()
     loaded = reg.load_path(f)
     assert sorted(nt.name for nt in loaded) == ["my.scale", "my.smooth"]
     scale, smooth = reg.get("my.scale"), reg.get("my.smooth")
@@ -227,7 +244,7 @@ def test_load_path_folder(tmp_path):
         """)
     write(folder / "_skip.py", "raise RuntimeError('never imported')\n")
     write(folder / "notes.txt", "not python")
-    reg = Registry.default([folder], entry_points=False)
+    reg = Registry.default([folder])
     assert reg.get("other.neg").name == "other.neg"
     assert reg.origin("other.neg") == str(folder / "two.py")
     assert reg.origin("my.smooth") == str(folder / "one.py")
@@ -235,11 +252,11 @@ def test_load_path_folder(tmp_path):
 
 def test_loading_the_same_file_twice_is_harmless(tmp_path):
     f = write(tmp_path / "my_nodes.py", PLUGIN)
-    reg = Registry.default(entry_points=False)
+    reg = Registry.default()
     assert len(reg.load_path(f)) == 2
     assert reg.load_path(f) == []
     # a new registry loads it afresh
-    reg2 = Registry.default([f], entry_points=False)
+    reg2 = Registry.default([f])
     assert reg2.get("my.scale") is not reg.get("my.scale")
 
 
@@ -248,7 +265,7 @@ def test_load_path_empty_folder(tmp_path):
     folder.mkdir()
     write(folder / "_only_private.py", "")
     with pytest.raises(RegistryError) as info:
-        Registry.default([folder], entry_points=False)
+        Registry.default([folder])
     assert str(info.value) == f"--nodes {folder}: the folder has no .py files"
 
 
@@ -281,7 +298,7 @@ def test_duplicate_type_across_two_plugin_files_names_both(tmp_path):
                 return 1.0
         """)
     with pytest.raises(RegistryError) as info:
-        Registry.default([a, b], entry_points=False)
+        Registry.default([a, b])
     assert str(info.value) == f"node type 'dup.thing' is defined twice: in {a} and in {b}"
 
 
@@ -295,22 +312,22 @@ def test_plugin_redefining_a_builtin_type_is_an_error_at_once(tmp_path):
         """)
     # not a silent override that only fails later, when something lists all types
     with pytest.raises(RegistryError) as info:
-        Registry.default([f], entry_points=False)
-    assert str(info.value) == f"node type 'core.value' is defined twice: in nodes.core and in {f}"
+        Registry.default([f])
+    assert str(info.value) == f"node type 'core.value' is defined twice: in entry point core (flowgraph_nodes.core) and in {f}"
 
 
 def test_plugin_reexporting_a_builtin_class_does_not_redefine_it(tmp_path):
     f = write(tmp_path / "reexport.py", """
-        from nodes.core import Timer
+        from flowgraph_nodes.core.nodes import Timer
         from flowgraph import node
 
         @node("re.one")
         def one() -> float:
             return 1.0
         """)
-    reg = Registry.default([f], entry_points=False)
-    assert reg.get("core.timer").module == "nodes.core"
-    assert reg.origin("core.timer") == "nodes.core"
+    reg = Registry.default([f])
+    assert reg.get("core.timer").module == "flowgraph_nodes.core.nodes"
+    assert reg.origin("core.timer") == "entry point core (flowgraph_nodes.core)"
     assert reg.get("re.one").name == "re.one"
 
 
@@ -320,7 +337,7 @@ def test_plugin_that_raises_on_import(tmp_path):
         x = 1 / 0
         """)
     with pytest.raises(RegistryError) as info:
-        Registry.default([f], entry_points=False)
+        Registry.default([f])
     assert str(info.value) == f"could not load node plugin {f}: ZeroDivisionError: division by zero"
     assert isinstance(info.value.__cause__, ZeroDivisionError)
     assert not any(m.startswith("flowgraph_user_nodes.") and "broken" in m for m in sys.modules)
@@ -360,7 +377,7 @@ def test_node_class_whose_compute_does_not_match_its_ports(tmp_path, name, signa
                 return a
         """)
     with pytest.raises(RegistryError) as info:
-        Registry.default([f], entry_points=False)
+        Registry.default([f])
     assert str(info.value) == f"{f}: {name}.compute must take the inputs in port order: {expected}"
 
 
@@ -377,7 +394,7 @@ def test_node_class_with_star_args_compute_is_accepted(tmp_path):
             def compute(self, *xs):
                 return sum(xs)
         """)
-    reg = Registry.default([f], entry_points=False)
+    reg = Registry.default([f])
     assert list(reg.get("ok.sum").inputs) == ["a", "b"]
 
 
@@ -396,8 +413,8 @@ def test_function_node_with_star_args_is_a_load_error(tmp_path):
 
 
 def test_collect_node_types_of_a_module():
-    import nodes.core
-    names = sorted(nt.name for nt in collect_node_types(nodes.core))
+    import flowgraph_nodes.core.nodes
+    names = sorted(nt.name for nt in collect_node_types(flowgraph_nodes.core.nodes))
     assert names == ["core.csv_write", "core.expression", "core.list_item", "core.print", "core.range",
                      "core.series", "core.timer", "core.value"]
 

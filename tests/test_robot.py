@@ -1,4 +1,4 @@
-"""The physical robot model (nodes._robot) and the analysis nodes, against independent ground truth:
+"""The physical robot model (flowgraph_nodes.robot.model) and the analysis nodes, against independent ground truth:
 finite differences of full nonlinear solves, the n-fold symmetry of the spine, the linear response to an
 actual load, the definition of an equilibrium, and targets known reachable because a command within the
 limits produced them."""
@@ -9,11 +9,11 @@ import math
 import numpy as np
 import pytest
 
-from nodes._relax import Load
-from nodes._robot import RobotSolver, TendonRobot, inverse, newell_normal
-from nodes.analysis import sample_workspace, stiffness_report, strain_sweep
-from nodes.formfinding import adaptive_force_density
-from nodes.tensegrity import spine
+from flowgraph_nodes.solver.relax import Load
+from flowgraph_nodes.robot.model import RobotSolver, TendonRobot, inverse, newell_normal
+from flowgraph_nodes.robot.analysis import sample_workspace, stiffness_report, strain_sweep
+from flowgraph_nodes.structure.formfinding import adaptive_force_density
+from flowgraph_nodes.structure.tensegrity import spine
 
 
 @pytest.fixture(scope="module")

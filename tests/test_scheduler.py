@@ -101,7 +101,7 @@ class Clock(Node):
 
 
 def registry() -> Registry:
-    reg = Registry.default(entry_points=False)
+    reg = Registry.default()
     import sys
     reg.add_module(sys.modules[__name__])
     return reg

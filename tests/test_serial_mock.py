@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 import flowgraph
-from nodes import _link
-from nodes import _serialproto as sp
-from nodes._link import Link, LinkError, VersionMismatch
-from nodes._mockboard import Axis, Kinematics, MockBoard, _moller_trumbore, raycast
+from flowgraph_nodes.live import link as _link
+from flowgraph_nodes.live import protocol as sp
+from flowgraph_nodes.live.link import Link, LinkError, VersionMismatch
+from flowgraph_nodes.live.mockboard import Axis, Kinematics, MockBoard, _moller_trumbore, raycast
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -353,7 +353,7 @@ def test_bending_changes_the_distance():
 
 
 def test_mock_board_cli_prints_its_pty():
-    proc = subprocess.Popen([sys.executable, "-c", "import sys; from nodes._mockboard import main; "
+    proc = subprocess.Popen([sys.executable, "-c", "import sys; from flowgraph_nodes.live.mockboard import main; "
                              "sys.exit(main(['--rate', '500']))"], cwd=ROOT, stdout=subprocess.PIPE, text=True)
     try:
         path = proc.stdout.readline().strip()

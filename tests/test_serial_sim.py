@@ -1,4 +1,4 @@
-"""The host's serial code path (nodes._link, the nodes) against the real firmware in the emulator.
+"""The host's serial code path (flowgraph_nodes.live.link, the nodes) against the real firmware in the emulator.
 
 tests/test_firmware.py checks the firmware with its own framing helper; these
 tests check that the link the nodes use works against it: handshake, targets
@@ -15,7 +15,7 @@ import pytest
 pytest.importorskip("serial")
 
 import flowgraph  # noqa: E402
-from nodes import _link  # noqa: E402
+from flowgraph_nodes.live import link as _link  # noqa: E402
 
 pytestmark = [pytest.mark.slow, pytest.mark.emulator]
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from nodes import _serialproto as sp
+from flowgraph_nodes.live import protocol as sp
 
 
 def test_frame_and_checksum_round_trip():

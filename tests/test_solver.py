@@ -10,8 +10,8 @@ import pytest
 from scipy import optimize
 
 import flowgraph
-from nodes._relax import Anchor, DivergenceError, Load, Members, Relaxation, Tendon, relax
-from nodes.structure import Structure
+from flowgraph_nodes.solver.relax import Anchor, DivergenceError, Load, Members, Relaxation, Tendon, relax
+from flowgraph_nodes.structure.model import Structure
 
 MODES = ("static", "kangaroo")
 TIGHT = dict(threshold=1e-30)          # Kangaroo run to machine precision (its default stops at 1e-15)
@@ -589,9 +589,9 @@ def test_zero_length_member_does_not_produce_nan(mode):
 
 def test_spine_bends_towards_the_shortened_tendon():
     """The paper's n = 3 spine: shortening one tendon tilts the top plate towards it, the other two slacken."""
-    from nodes.formfinding import adaptive_force_density
-    from nodes.goals import from_structure, tendon
-    from nodes.tensegrity import spine
+    from flowgraph_nodes.structure.formfinding import adaptive_force_density
+    from flowgraph_nodes.solver.goal_nodes import from_structure, tendon
+    from flowgraph_nodes.structure.tensegrity import spine
 
     s = adaptive_force_density(spine(3, 3), prestress=1.0).structure
     goals = from_structure.function(s, {}, math.nan, math.inf)["goals"]

@@ -9,9 +9,9 @@ import pytest
 import trimesh
 
 import flowgraph
-from nodes.formfinding import adaptive_force_density
-from nodes.structure import Structure, load_json, material_EA
-from nodes.tensegrity import spine
+from flowgraph_nodes.structure.formfinding import adaptive_force_density
+from flowgraph_nodes.structure.model import Structure, load_json, material_EA
+from flowgraph_nodes.structure.tensegrity import spine
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import flowgraph
-from nodes.tensegrity import prism, prism_letter, spine
+from flowgraph_nodes.structure.tensegrity import prism, prism_letter, spine
 
 # Table 1 of Hsieh and Hou, n = 3, m = 3, typed in from the paper (not generated)
 PAPER_TABLE_1 = {

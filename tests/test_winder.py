@@ -12,7 +12,7 @@ import pytest
 
 import flowgraph
 from flowgraph import GraphValidationError
-from nodes.actuator import Winder
+from flowgraph_nodes.robot.actuator import Winder
 
 R = 0.01
 STEP = 2 * math.pi * R / 3200

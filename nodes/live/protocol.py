@@ -1,7 +1,7 @@
 """The flowgraph serial protocol, version 1 (``firmware/PROTOCOL.md``): framing and parsing.
 
-Pure functions and small dataclasses, shared by the host link (``nodes/_link.py``) and the
-mock board (``nodes/_mockboard.py``).  Every line is ``<body>*<XX>\\n`` where ``XX`` is the XOR
+Pure functions and small dataclasses, shared by the host link (``nodes/live/link.py``) and the
+mock board (``nodes/live/mockboard.py``).  Every line is ``<body>*<XX>\\n`` where ``XX`` is the XOR
 of the body's bytes as two uppercase hex digits (as NMEA).
 
 Host side: :func:`command` frames a command, :func:`parse_line` turns a board line into a
@@ -21,7 +21,7 @@ Reply(seq=3, ok=True, code=None, values=('0',))
 >>> parse_line(b"ok 3 0*00")
 Traceback (most recent call last):
 ...
-nodes._serialproto.ChecksumError: checksum mismatch: line says 00, body gives 07: 'ok 3 0*00'
+flowgraph_nodes.live.protocol.ChecksumError: checksum mismatch: line says 00, body gives 07: 'ok 3 0*00'
 """
 from __future__ import annotations
 
@@ -272,7 +272,7 @@ def parse_command(line: bytes) -> tuple[int, str, tuple[int, ...]]:
     >>> parse_command(b"7 Q*46\\n")
     Traceback (most recent call last):
     ...
-    nodes._serialproto.CommandError: unknown command letter
+    flowgraph_nodes.live.protocol.CommandError: unknown command letter
     """
     raw = bytes(line).rstrip(b"\n").rstrip(b"\r")
     text = raw.decode("latin-1")

@@ -2,7 +2,7 @@
 
 Design: a node names its board with the ``device`` param (``mock``, ``mock:NAME``, ``sim``, a
 port path such as ``/dev/ttyACM0`` or a pyserial URL); ``flowgraph run --device VALUE`` sets it on
-every node that has one.  The connection itself is a :class:`nodes._link.Link` shared through a
+every node that has one.  The connection itself is a :class:`flowgraph_nodes.live.link.Link` shared through a
 process-wide registry keyed by the device string, so ``serial.out`` and ``sensor.in`` in one graph
 talk over one port.  The link runs in a background thread (reading, acknowledgements, retries,
 watchdog keep-alive, reconnects); the node never waits on the port during a tick.
@@ -19,8 +19,8 @@ from typing import Any
 
 from flowgraph import Input, Node, Output, Param
 
-from . import _link
-from . import _serialproto as sp
+from . import link as _link
+from . import protocol as sp
 
 __all__ = ["SerialOut"]
 

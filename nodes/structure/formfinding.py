@@ -68,7 +68,7 @@ import scipy.sparse.linalg as spla
 
 from flowgraph.node import Input, Node, Output, Param
 
-from .structure import Structure
+from .model import Structure
 
 __all__ = ["FormFindingError", "AdaptiveResult", "StabilityReport", "connectivity", "force_density_matrix",
            "class_matrix", "solve_force_density", "adaptive_force_density", "stability", "twist_angles"]

@@ -3,7 +3,7 @@
 Design
 ------
 :class:`TendonRobot` is a plain value (it flows along wires): a form-found
-:class:`~nodes.structure.Structure`, the goals that simulate it (its members
+:class:`~flowgraph_nodes.structure.model.Structure`, the goals that simulate it (its members
 and supports, plus any loads), the tendon paths (anchor on the base plate,
 through an eyelet on every plate, to the end plate), the tendons' EA, the
 stiffness state (``pretension``) and the limits (tendon travel, cable strain).
@@ -31,7 +31,7 @@ Conventions (SI; angles in radians here, degrees at the nodes' ports):
   ("original") lengths, for cables (member length) and tendons (path length);
   the strain limit applies to the cables' elastic strain (L - L0) / L0.
 
-:class:`RobotSolver` holds one warm-started static :class:`~nodes._relax.Relaxation`
+:class:`RobotSolver` holds one warm-started static :class:`~flowgraph_nodes.solver.relax.Relaxation`
 (Newton on the energy) and answers ``solve(dL)`` with a :class:`RobotState`.
 Around an equilibrium it gives, without further solves:
 
@@ -64,8 +64,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ._relax import Goal, Relaxation, RelaxResult, Tendon, flatten_goals
-from .structure import Structure
+from ..solver.relax import Goal, Relaxation, RelaxResult, Tendon, flatten_goals
+from ..structure.model import Structure
 
 __all__ = ["TendonRobot", "RobotSolver", "RobotState", "Pose", "IKResult", "inverse", "solver_for", "default_tendon_paths",
            "newell_normal", "pose_angles"]
@@ -176,7 +176,7 @@ class TendonRobot:
             raise ValueError(f"input 'structure': expected a Structure, got {type(structure).__name__}")
         x = np.asarray(structure.positions, float)
         if goals is None:
-            from .goals import from_structure
+            from ..solver.goal_nodes import from_structure
             goals = from_structure(structure, {}, math.nan, math.inf)["goals"]
         goals = tuple(flatten_goals(list(goals)))
         if any(isinstance(g, Tendon) for g in goals):

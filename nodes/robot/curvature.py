@@ -4,7 +4,7 @@ After R. J. Webster III and B. A. Jones, *Design and kinematic modeling of const
 continuum robots: a review*, IJRR 29(13), 2010: the backbone bends as one circular arc, so a
 segment's configuration is three numbers and every map between configuration, tendon lengths
 and tip pose is in closed form.  This module is the one constant-curvature implementation of the
-project (the mock board's :class:`nodes._mockboard.Kinematics` uses it); it is pure numpy, and every
+project (the mock board's :class:`flowgraph_nodes.live.mockboard.Kinematics` uses it); it is pure numpy, and every
 function takes arrays of configurations (leading batch dimensions) as well as scalars.
 
 Conventions (SI units, angles in radians)

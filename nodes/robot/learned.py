@@ -1,7 +1,7 @@
 """Model-free inverse kinematics: a polynomial regression from (yaw, pitch) to tendon length changes.
 
-The data are the model-free-robotics samples (``nodes/data/model_free_training.csv``; see
-``nodes/data/README.md``): 1000 rows of yaw ``alpha`` and pitch ``beta`` (degrees) with the tendon
+The data are the model-free-robotics samples (``nodes/robot/data/model_free_training.csv``; see
+``nodes/robot/data/README.md``): 1000 rows of yaw ``alpha`` and pitch ``beta`` (degrees) with the tendon
 length variations ``L1, L2, L3`` (data units) that produced them in the authors' Grasshopper
 simulations.  :class:`PolynomialModel` fits ``(alpha, beta) -> (L1, L2, L3)`` with every bivariate
 monomial ``x^i y^j, i + j <= degree`` of the inputs scaled to [-1, 1] (for conditioning), by least

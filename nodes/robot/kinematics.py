@@ -1,14 +1,14 @@
 """Kinematics nodes (``kinematics.*``): from bend, angles, tendons or a tip target to pose and tendon lengths.
 
 - ``kinematics.constant_curvature``: the constant-curvature model of a 3-tendon segment
-  (Webster and Jones 2010; :mod:`nodes._curvature`, where every sign convention is written
+  (Webster and Jones 2010; :mod:`flowgraph_nodes.robot.curvature`, where every sign convention is written
   down).  One mode per kind of input (``bend``, ``angles``, ``tendons``, ``target``); every mode
   gives every output.
 - ``kinematics.learned``: model-free inverse kinematics, a polynomial regression from yaw and
   pitch to tendon length changes fitted to the model-free-robotics samples
-  (:mod:`nodes._learned`, ``nodes/data/README.md``).
+  (:mod:`flowgraph_nodes.robot.learned`, ``nodes/robot/data/README.md``).
 - ``kinematics.robot``, ``kinematics.forward`` and ``kinematics.simulated_ik``: the physical
-  robot (a form-found structure, its tendons, stiffness state and limits; :mod:`nodes._robot`),
+  robot (a form-found structure, its tendons, stiffness state and limits; :mod:`flowgraph_nodes.robot.model`),
   tendon commands to its relaxed pose, and the inverse through the static solver.
 
 Angles at node ports are in degrees (declared on each port); lengths in metres.  Inputs that
@@ -26,11 +26,11 @@ import numpy as np
 
 from flowgraph.node import Input, Node, Output, Param
 
-from ._curvature import Configuration, ConstantCurvature
-from ._learned import DATA_FILE, PolynomialModel, load_training
-from ._relax import Goal
-from ._robot import RobotSolver, RobotState, TendonRobot, inverse, solver_for
-from .structure import Structure
+from .curvature import Configuration, ConstantCurvature
+from .learned import DATA_FILE, PolynomialModel, load_training
+from ..solver.relax import Goal
+from .model import RobotSolver, RobotState, TendonRobot, inverse, solver_for
+from ..structure.model import Structure
 
 __all__ = ["ConstantCurvatureNode", "Learned", "RobotNode", "Forward", "SimulatedIK"]
 
@@ -161,11 +161,11 @@ class Learned(Node):
     """Model-free IK: tendon length changes for a yaw and pitch, from a polynomial fitted to recorded samples.
 
     Fits ``(alpha, beta) -> (L1, L2, L3)`` once (in setup) on the model-free-robotics samples
-    (``nodes/data/model_free_training.csv``, or ``data``), holding out ``test_fraction`` of the
+    (``nodes/robot/data/model_free_training.csv``, or ``data``), holding out ``test_fraction`` of the
     rows (shuffled with ``seed``) to measure it.  ``degree`` 3 is the default: on the shipped data
     its held-out RMSE is 29.18 data units (5-fold cross-validated 29.42 +- 0.48), degree 1 30.59,
     degrees 4 and 5 at most 0.25 lower (within one standard error), and the repository's linear map
-    43.70, worse than predicting zero (34.37); see :mod:`nodes._learned` for every degree.  The
+    43.70, worse than predicting zero (34.37); see :mod:`flowgraph_nodes.robot.learned` for every degree.  The
     inputs explain only part of the data's spread: expect errors of about 29 units.
 
     ``dL = L * scale``: the data's units are not stated; ``scale`` 0.001 takes them to be
@@ -220,7 +220,7 @@ class Learned(Node):
 
 
 # --- physics-based kinematics (robot, forward, simulated_ik) ----------------------------------------
-# The robot model and the solves live in nodes._robot; these nodes wrap them (angles in degrees here).
+# The robot model and the solves live in flowgraph_nodes.robot.model; these nodes wrap them (angles in degrees here).
 class RobotNode(Node):
     """A tendon-driven robot: a form-found structure, its tendons, its stiffness state and its limits."""
 

@@ -6,7 +6,7 @@ lines and events, retries, keeps the board's watchdog fed, and reconnects after 
 vanishes.  Writes happen on the caller's thread (no wake-up delay) under the link's lock.
 
 - **Devices**: ``mock`` (or ``mock:NAME`` for separate boards) starts an in-process
-  :class:`~nodes._mockboard.MockBoard` on a pty; ``sim`` starts the firmware in the emulator via
+  :class:`~flowgraph_nodes.live.mockboard.MockBoard` on a pty; ``sim`` starts the firmware in the emulator via
   ``firmware/sim/fgsim.py``; anything else is a pyserial URL or port path (``/dev/ttyACM0``,
   ``socket://host:port``, ``rfc2217://...``).  The path is resolved again at every (re)connect,
   so a mock board re-plugged at a new pty is found again.
@@ -34,7 +34,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
-from . import _serialproto as sp
+from . import protocol as sp
 
 __all__ = ["Link", "LinkError", "VersionMismatch", "Pending", "acquire", "release", "open_link", "latency_stats",
            "sim_missing", "await_handshake"]
@@ -52,7 +52,7 @@ class VersionMismatch(LinkError):
 
 @dataclass
 class Pending:
-    """A command sent (or to be sent) and its fate: ``wait()`` returns the :class:`~nodes._serialproto.Reply`."""
+    """A command sent (or to be sent) and its fate: ``wait()`` returns the :class:`~flowgraph_nodes.live.protocol.Reply`."""
 
     letter: str
     args: tuple[int, ...]
@@ -624,7 +624,7 @@ def _fgsim() -> Any:
     import importlib
     import sys
     from pathlib import Path
-    root = str(Path(__file__).resolve().parent.parent)
+    root = str(Path(__file__).resolve().parents[2])
     if root not in sys.path:
         sys.path.insert(0, root)
     try:
@@ -682,13 +682,13 @@ class SensorFeeder:
     The emulator runs the real firmware but has no world around it: every
     ``period`` seconds this thread reads the axis positions from the harness's
     STEP counters, casts the IR ray from the constant-curvature tip pose
-    against the mock board's obstacles (:meth:`nodes._mockboard.MockBoard.sense`'s
+    against the mock board's obstacles (:meth:`flowgraph_nodes.live.mockboard.MockBoard.sense`'s
     model) and sets A0 (Sharp curve) and A1 (LM35, 10 mV per degC), so the
     ``sim`` loop is closed like the ``mock`` one.
     """
 
     def __init__(self, sim: Any, period: float = 0.01) -> None:
-        from ._mockboard import Kinematics, default_obstacles
+        from .mockboard import Kinematics, default_obstacles
 
         self.sim, self.period = sim, period
         self.kin, self.obstacles = Kinematics(), default_obstacles()
@@ -697,7 +697,7 @@ class SensorFeeder:
         self._thread = threading.Thread(target=self._run, name="fgsim-sensors", daemon=True)
 
     def sense(self, steps: Sequence[int]) -> tuple[float, float]:
-        from ._mockboard import nearest_obstacle
+        from .mockboard import nearest_obstacle
 
         best, temp = nearest_obstacle(self.kin, self.obstacles, steps)
         return best, (temp if temp is not None and best <= 0.8 else self.temperature)
@@ -723,7 +723,7 @@ class SensorFeeder:
 def open_link(device: str, **options: Any) -> Link:
     """A new, started :class:`Link` for a device string (not shared: see :func:`acquire`)."""
     if device == "mock" or device.startswith("mock:"):
-        from ._mockboard import MockBoard
+        from .mockboard import MockBoard
         board = MockBoard().start()
         link = Link(lambda: board.path, name=device, **options)
         link.board = board

@@ -1,6 +1,6 @@
 """Reading the board: ``sensor.in`` turns the periodic reports into distance, temperature and positions.
 
-It shares the link of its ``device`` with ``serial.out`` (see ``nodes/serial.py``), subscribes to
+It shares the link of its ``device`` with ``serial.out`` (see ``nodes/live/serial_out.py``), subscribes to
 reports every ``period_ms`` and expires itself every tick to pick up the newest report.  Lines with
 a bad checksum or content are counted by the link and dropped; they never reach the graph.
 """
@@ -14,7 +14,7 @@ import numpy as np
 
 from flowgraph import Node, Output, Param
 
-from . import _link
+from . import link as _link
 
 __all__ = ["SensorIn"]
 

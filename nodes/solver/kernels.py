@@ -1,7 +1,7 @@
 """Compiled kernels of the relaxation solver (numba): goal evaluation, the Kangaroo loop, Hessian blocks.
 
 Everything here works on *packed* goal arrays, one pair of arrays per goal
-family, never on Python goal objects (see :mod:`nodes._relax` for the packing):
+family, never on Python goal objects (see :mod:`flowgraph_nodes.solver.relax` for the packing):
 
 ==========  =====================  ===================================================
 family      integer array          float parameters per goal
@@ -21,7 +21,7 @@ forces ``f = sum(weight * move)`` (Kangaroo's MoveSum), the sum of weights
 (Kangaroo's WeightSum) and the total energy.  The same numbers serve both
 solvers: Kangaroo moves each particle by ``f / w``; Newton uses ``-f`` as the
 gradient of the energy.  That is why every goal's move and weight are chosen
-with ``weight * move = -dE/dx`` (see the goal classes in :mod:`nodes._relax`).
+with ``weight * move = -dE/dx`` (see the goal classes in :mod:`flowgraph_nodes.solver.relax`).
 
 Kernels are compiled on first use and cached on disk (``cache=True``), so a
 process pays the compile only once per machine.
@@ -412,7 +412,7 @@ def hessian_blocks(x, mij, mpar, mslot, aidx, apar, aslot, pidx, ppar, pslot, gi
     Only the upper block triangle is stored: a goal's block (a, b) between
     particles P = idx[a] and Q = idx[b] goes to its slot when P < Q, to the
     diagonal slot of P when P == Q, and is skipped when P > Q (its transpose is
-    the (b, a) block).  Slots were found once by :func:`nodes._relax.symbolic`.
+    the (b, a) block).  Slots were found once by :func:`flowgraph_nodes.solver.relax.symbolic`.
     Members: k u u^T + (T / L)(I - u u^T) while active; angles by central
     differences of their analytic gradient.
     """

@@ -102,7 +102,7 @@ import numpy as np
 
 from flowgraph.node import Node, Output, Param
 
-from .structure import Structure, material_EA
+from .model import Structure, material_EA
 
 __all__ = ["spine", "prism", "prism_letter", "CABLE_EA", "STRUT_EA", "SpineNode", "PrismNode"]
 

@@ -1,6 +1,6 @@
 """Goal nodes (``goals.*``): Kangaroo-style goals as values that flow along wires into ``solver.relax``.
 
-Each node outputs one goal batch (a :class:`nodes._relax.Goal`): many goals of
+Each node outputs one goal batch (a :class:`flowgraph_nodes.solver.relax.Goal`): many goals of
 one kind over particle indices, with per-goal parameters.  Indices refer to
 the rows of the points array the solver relaxes (for a ``Structure``, its
 node order; ``goals.tendon`` and ``goals.from_structure`` also take node
@@ -27,8 +27,8 @@ import numpy as np
 
 from flowgraph.node import Input, Node, Output, Param, node
 
-from ._relax import Anchor, Angle, Collide, Goal, Load, Members, Plane, Tendon, flatten_goals
-from .structure import Structure
+from .relax import Anchor, Angle, Collide, Goal, Load, Members, Plane, Tendon, flatten_goals
+from ..structure.model import Structure
 
 __all__: list[str] = []
 

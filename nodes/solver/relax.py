@@ -29,7 +29,7 @@ free particle is force balance.  The two modes reach the same equilibrium.
 
 For speed the solvers never loop over goal objects: :func:`pack` concatenates
 all goals of a family (members, anchors, loads, planes, angles, tendons) into
-flat arrays once, and the compiled kernels of :mod:`nodes._relax_kernels` run
+flat arrays once, and the compiled kernels of :mod:`flowgraph_nodes.solver.kernels` run
 on those.  Anchors with infinite strength become *pinned* coordinates (exact
 supports): Kangaroo keeps them on target, Newton eliminates them.  Goals that
 need Python per evaluation (``Collide``, which queries meshes) are evaluated
@@ -613,7 +613,7 @@ class Collide(Goal):
         return (self.indices, self.radius, self.strength, len(self.triangles), *self.triangles, self.closed)
 
     def moves(self, x: np.ndarray) -> GoalMoves:
-        from ._relax_kernels import mesh_closest
+        from .kernels import mesh_closest
 
         p = np.ascontiguousarray(x[self.indices])
         k = len(p)
@@ -1074,7 +1074,7 @@ class Relaxation:
 
     # -- evaluation ----------------------------------------------------------------------
     def _evaluate(self, x: np.ndarray, want_abs: bool = False) -> tuple[float, float, np.ndarray, np.ndarray, np.ndarray]:
-        from ._relax_kernels import kangaroo_run
+        from .kernels import kangaroo_run
 
         pk = self.packed
         f = np.empty((self.n, 3))
@@ -1107,7 +1107,7 @@ class Relaxation:
 
     # -- Kangaroo ------------------------------------------------------------------------
     def _kangaroo(self, max_iterations: int, deadline: float | None) -> int:
-        from ._relax_kernels import (CONVERGED, NOT_FINITE, RUNAWAY, kangaroo_advance, kangaroo_apply,
+        from .kernels import (CONVERGED, NOT_FINITE, RUNAWAY, kangaroo_advance, kangaroo_apply,
                                      kangaroo_run)
 
         pk = self.packed
@@ -1169,7 +1169,7 @@ class Relaxation:
         return self._sym
 
     def _hessian_blocks(self, x: np.ndarray, sym: Symbolic) -> np.ndarray:
-        from ._relax_kernels import hessian_blocks
+        from .kernels import hessian_blocks
 
         pk = self.packed
         B = np.zeros((sym.nslots, 3, 3))

@@ -1,7 +1,7 @@
 """Analysis nodes (``analysis.*``): the paper's results computed from the physical robot model.
 
-All of them take a :class:`~nodes._robot.TendonRobot` (from ``kinematics.robot``)
-and solve its equilibria with the static solver (see :mod:`nodes._robot` for the
+All of them take a :class:`~flowgraph_nodes.robot.model.TendonRobot` (from ``kinematics.robot``)
+and solve its equilibria with the static solver (see :mod:`flowgraph_nodes.robot.model` for the
 conventions: dL from the form-found rest lengths, the base frame, yaw alpha and
 pitch beta).  Angles at the ports are in degrees.
 
@@ -39,8 +39,8 @@ import numpy as np
 
 from flowgraph.node import Input, Node, Output, Param
 
-from ._progress import Progress
-from ._robot import RobotSolver, RobotState, TendonRobot, inverse, solver_for
+from ..core.progress import Progress
+from .model import RobotSolver, RobotState, TendonRobot, inverse, solver_for
 
 __all__ = ["StiffnessReport", "Workspace", "stiffness_report", "sample_workspace", "strain_sweep"]
 

@@ -15,7 +15,7 @@ Model
   out; ``dL_i = steps_i / (steps_per_rev * microsteps) * 2 pi * winder_radius`` (defaults 200
   steps/rev, 16 microsteps, 10 mm winder radius).
 - **End effector**: a constant-curvature arm (Webster and Jones 2010; the model of
-  :mod:`nodes._curvature`, extensible) of rest length ``length`` (0.15 m) with three tendons at
+  :mod:`flowgraph_nodes.robot.curvature`, extensible) of rest length ``length`` (0.15 m) with three tendons at
   radius ``tendon_radius`` (0.05 m) and angles 0, 120, 240 deg.  With ``dL`` the tendon length
   changes and ``m`` their mean, the bend is
   ``theta d (cos phi, sin phi) = -(2/3) sum_i (dL_i - m) (cos phi_i, sin phi_i)`` (the arm bends
@@ -55,8 +55,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from . import _serialproto as sp
-from ._curvature import arc_frame, arc_position, fit_tendons
+from . import protocol as sp
+from ..robot.curvature import arc_frame, arc_position, fit_tendons
 
 __all__ = ["MockBoard", "Axis", "Kinematics", "raycast", "main"]
 
@@ -121,7 +121,7 @@ class Axis:
 class Kinematics:
     """Steps -> tendon length changes -> constant-curvature tip pose (see the module docstring).
 
-    The arc is :mod:`nodes._curvature`'s model of an extensible segment: the tendons' common-mode
+    The arc is :mod:`flowgraph_nodes.robot.curvature`'s model of an extensible segment: the tendons' common-mode
     change lengthens the arc.
     """
 

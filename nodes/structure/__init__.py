@@ -1,0 +1,2 @@
+"""``structure.*``, ``tensegrity.*``, ``formfinding.*``: the Structure value, tensegrity topologies,
+form-finding and stability."""
