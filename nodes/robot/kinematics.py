@@ -28,7 +28,7 @@ from flowgraph.node import Input, Node, Output, Param
 
 from .curvature import Configuration, ConstantCurvature
 from .learned import DATA_FILE, PolynomialModel, load_training
-from ..solver.relax import Goal
+from ..solver import Goal
 from .model import RobotSolver, RobotState, TendonRobot, inverse, solver_for
 from ..structure.model import Structure
 

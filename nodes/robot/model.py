@@ -64,7 +64,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..solver.relax import Goal, Relaxation, RelaxResult, Tendon, flatten_goals
+from ..solver import Goal, Relaxation, RelaxResult, Tendon, flatten_goals
 from ..structure.model import Structure
 
 __all__ = ["TendonRobot", "RobotSolver", "RobotState", "Pose", "IKResult", "inverse", "solver_for", "default_tendon_paths",
