@@ -398,7 +398,7 @@ class RobotSolver:
             dx = self.sensitivity(self._state) @ step
             big = float(np.abs(dx).max()) if dx.size else 0.0
             if np.isfinite(big) and big > 0:
-                r.x[...] = self._state.points + dx * min(1.0, limit / big)
+                r.warm_start(self._state.points + dx * min(1.0, limit / big))
         r.set_goals(list(robot.goals) + [robot.tendon_goal(d)])
         before = r.iterations
         res = r.run(self.max_iterations)

@@ -1046,6 +1046,17 @@ class Relaxation:
     def n(self) -> int:
         return len(self.x)
 
+    def warm_start(self, points: Any) -> None:
+        """Start the next run from these positions (N x 3, same particles); goals and settings kept."""
+        x = np.asarray(points, dtype=float)
+        if x.shape != self.x.shape:
+            raise ValueError(f"warm start: expected {self.x.shape} positions, got shape {x.shape}")
+        self.x[...] = x
+        pk = self.packed
+        self.x[pk.pinned] = pk.pin_target[pk.pinned]
+        self.v[...] = 0.0
+        self.converged = False
+
     def set_goals(self, goals: Any) -> None:
         """Use these goals from now on (positions kept); repacks only if the goal objects changed."""
         goals = flatten_goals(goals)
