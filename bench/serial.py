@@ -1,9 +1,10 @@
 """Serial link benchmark: round-trip latency of pings and sustained command rate of targets.
 
-Run:  python bench/serial.py [--device sim|mock|PORT] [--pings N] [--seconds S]
+Run:  python bench/serial.py [--device sim|mock|PORT|URL] [--pings N] [--seconds S]
 
 Default device: ``sim`` (the real firmware in the AVR emulator) when it can be built here, else
-``mock`` (the pure-Python board, with a note).  Measured through the same ``Link`` the nodes use:
+``mock`` (the pure-Python board, with a note); any device the nodes take works (``socket://host:port``, ...).
+Measured through the same ``Link`` the nodes use, opened by the same back-ends:
 
 * latency: ``P`` pings one at a time (one in flight); median and p99 of the ack round trip.
   Target: median at most 5 ms.
@@ -27,7 +28,7 @@ _HERE = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
 sys.path.insert(0, str(_HERE.parent))
 
-from flowgraph_nodes.live import link as _link  # noqa: E402
+from flowgraph_nodes.live import backends  # noqa: E402
 from flowgraph_nodes.live import protocol as sp  # noqa: E402
 
 BYTES_PER_S = sp.BAUDRATE / 10   # 8N1: 10 bits per byte
@@ -37,23 +38,25 @@ TARGET_RATE = 200.0
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--device", default=None, help="sim, mock or a port (default: sim if it can be built, else mock)")
+    ap.add_argument("--device", default=None,
+                    help="sim, mock, a port or a URL (default: sim if it can be built, else mock)")
     ap.add_argument("--pings", type=int, default=500)
     ap.add_argument("--seconds", type=float, default=2.0, help="duration of the command-rate run")
     args = ap.parse_args(argv)
     device = args.device
     if device is None:
-        why = _link.sim_missing()
+        why = backends.missing("sim")
         device = "sim" if why is None else "mock"
         if why:
             print(f"note: the emulated board is not available ({why}); using the mock board, whose pty is not "
                   f"paced at the baud rate")
-    link = _link.open_link(device, watchdog_ms=1000)
+    link = backends.open_link(device, watchdog_ms=1000)
     try:
         if not link.wait_connected(15.0):
-            print(f"could not connect to {device}: {link.state} {link.last_error}")
+            snap = link.snapshot()
+            print(f"could not connect to {device}: {snap.state} {snap.last_error}")
             return 2
-        print(f"device {device}: {link.board_info}")
+        print(f"device {device}: {dict(link.snapshot().board_info)}")
         for _ in range(20):                       # warm up
             link.ping()
         rtts = []
@@ -68,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
               f"-> {'PASS' if median * 1e3 <= TARGET_MEDIAN_MS else 'MISS'} (target median <= {TARGET_MEDIAN_MS:g} ms)")
 
         # sustained T commands, pipelined under the 64-byte character-counting budget
-        before = link.counters["acked"]
+        before = link.snapshot().counters["acked"]
         window: list = []
         k = 0
         t0 = time.perf_counter()
@@ -83,16 +86,17 @@ def main(argv: list[str] | None = None) -> int:
         for p in window:
             p.done.wait(2.0)
         took = time.perf_counter() - t0
-        acked = link.counters["acked"] - before
+        acked = link.snapshot().counters["acked"] - before
         rate = acked / took
         cmd_bytes = len(sp.command(1234, "T", 999, -999, 999))
         limit = BYTES_PER_S / cmd_bytes
         print(f"T command rate ({acked} acked in {took:.2f} s, {cmd_bytes}-byte commands): {rate:.0f} commands/s; "
               f"115200-baud limit {limit:.0f} commands/s "
               f"-> {'PASS' if rate >= TARGET_RATE else 'MISS'} (target >= {TARGET_RATE:g}/s)")
-        c = link.counters
+        snap = link.snapshot()
+        c = snap.counters
         print(f"counters: retries {c['retries']}, timeouts {c['timeouts']}, checksum errors {c['checksum_errors']}, "
-              f"malformed {c['malformed']}, peak unacknowledged bytes {link.peak_budget}")
+              f"malformed {c['malformed']}, peak unacknowledged bytes {snap.peak_budget}")
     finally:
         link.close()
     return 0

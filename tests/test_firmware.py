@@ -6,25 +6,20 @@ sleeps: every wait polls for a condition with a generous deadline.
 """
 from __future__ import annotations
 
-import sys
 import time
-from pathlib import Path
 
 import pytest
 
-serial = pytest.importorskip("serial", reason="pyserial is not installed")
+from flowgraph_firmware.sim import fgsim
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-from firmware.sim import fgsim  # noqa: E402
+serial = pytest.importorskip("serial", reason="pyserial is not installed")
 
 pytestmark = [pytest.mark.slow, pytest.mark.emulator]
 
 DEADLINE = 20.0  # seconds: generous, a loaded CI machine may run the emulator behind real time
 
 
-# ---- a minimal host for the protocol (independent of nodes/_serialproto.py on purpose) -----------
+# ---- a minimal host for the protocol (independent of flowgraph_nodes.live.protocol on purpose) ------
 def checksum(body: str) -> int:
     c = 0
     for b in body.encode():

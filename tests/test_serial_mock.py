@@ -14,10 +14,11 @@ import numpy as np
 import pytest
 
 import flowgraph
-from flowgraph_nodes.live import link as _link
 from flowgraph_nodes.live import protocol as sp
 from flowgraph_nodes.live.link import Link, LinkError, VersionMismatch
-from flowgraph_nodes.live.mockboard import Axis, Kinematics, MockBoard, _moller_trumbore, raycast
+from flowgraph_nodes.live.mockboard import Axis, Kinematics, MockBoard
+from flowgraph_nodes.live.sharing import shared_links
+from flowgraph_nodes.live.world import _moller_trumbore, raycast
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -271,7 +272,7 @@ def tick_until(g, pred, timeout=5.0, what="condition"):
 def test_graph_reports_become_sensor_outputs_with_staleness():
     g = _graph("mock:reports", stale_after=0.2)
     try:
-        link = _link._registry["mock:reports"]
+        link = shared_links["mock:reports"]
         out = tick_until(g, lambda o: o["positions"].tolist() == [100, -100, 60] and o["acked"], what="target reached")
         assert out["state"] == "connected" and out["clamped"] == [False] * 3 and out["latency"] > 0
         assert not out["stale"] and out["age"] < 0.2 and out["reports"] > 0
@@ -284,13 +285,13 @@ def test_graph_reports_become_sensor_outputs_with_staleness():
         assert g.problems == {}
     finally:
         g.close()
-    assert "mock:reports" not in _link._registry and link.state == "closed"
+    assert "mock:reports" not in shared_links and link.state == "closed"
 
 
 def test_graph_resumes_after_the_port_vanishes():
     g = _graph("mock:vanish", steps=(40, 40, 40))
     try:
-        link = _link._registry["mock:vanish"]
+        link = shared_links["mock:vanish"]
         tick_until(g, lambda o: o["acked"], what="first target acked")
         link.board.unplug()
         tick_until(g, lambda o: o["state"] == "disconnected", what="disconnected")

@@ -1,4 +1,5 @@
-"""The host's serial code path (flowgraph_nodes.live.link, the nodes) against the real firmware in the emulator.
+"""The host's serial code path (flowgraph_nodes.live: the sim:// back-end, the link, the nodes) against the real
+firmware in the emulator.
 
 tests/test_firmware.py checks the firmware with its own framing helper; these
 tests check that the link the nodes use works against it: handshake, targets
@@ -15,11 +16,11 @@ import pytest
 pytest.importorskip("serial")
 
 import flowgraph  # noqa: E402
-from flowgraph_nodes.live import link as _link  # noqa: E402
+from flowgraph_nodes.live import backends  # noqa: E402
 
 pytestmark = [pytest.mark.slow, pytest.mark.emulator]
 
-why = _link.sim_missing()
+why = backends.missing("sim")
 if why:
     pytest.skip(f"emulated board unavailable: {why}", allow_module_level=True)
 
@@ -32,7 +33,7 @@ def wait_until(pred, timeout=20.0, what="condition"):
 
 @pytest.fixture
 def link():
-    lk = _link.open_link("sim")
+    lk = backends.open_link("sim")
     try:
         assert lk.wait_connected(20.0)
         yield lk

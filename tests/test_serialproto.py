@@ -1,4 +1,4 @@
-"""The serial protocol's framing and parsing (nodes/_serialproto.py), both directions."""
+"""The serial protocol's framing and parsing (flowgraph_nodes.live.protocol), both directions."""
 from __future__ import annotations
 
 import pytest

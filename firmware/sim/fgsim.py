@@ -5,10 +5,13 @@ both first when they are missing or older than their sources, and talks to the h
 channel (its stdin/stdout) to set analog inputs and read STEP pulse counts.  The board itself is
 reached like any serial port: ``serial.serial_for_url(sim.pty, baudrate=115200)``.
 
-Importable by path (``firmware`` is not an installed package)::
+Installed as ``flowgraph_firmware.sim.fgsim`` (``firmware/`` is the package ``flowgraph_firmware``;
+the sources it builds from must be beside it, as in an editable install)::
 
-    sys.path.insert(0, str(repo_root))
-    from firmware.sim.fgsim import EmulatedBoard
+    from flowgraph_firmware.sim.fgsim import EmulatedBoard
+
+No flowgraph import here: the harness's handle stands alone (:mod:`.feeder` adds the world,
+:mod:`.backend` the ``sim://`` device).
 
 Examples
 --------
@@ -48,6 +51,9 @@ def missing() -> str | None:
     the firmware is already built, and simavr's headers and library (``simavr``, ``libsimavr-dev``)
     unless the harness is already built.
     """
+    if not (SKETCH_DIR.is_dir() and (FIRMWARE_DIR / "sim" / "fgsim.c").exists()):
+        return (f"the firmware sources are not beside {Path(__file__).name} ({FIRMWARE_DIR}); "
+                f"install flowgraph from a checkout (pip install -e .)")
     if not ELF.exists():
         for tool in ("arduino-builder", "avr-gcc"):
             if shutil.which(tool) is None:
@@ -101,12 +107,16 @@ class EmulatedBoard:
     ----------
     pty : str
         Path of the pseudo-terminal that is the board's serial port.
+    feeder : SensorFeeder or None
+        The :class:`~.feeder.SensorFeeder` playing the board's sensors, when one was started for it
+        (the ``sim://`` back-end does).
     """
 
     def __init__(self, elf: str | os.PathLike | None = None, build_first: bool = True, timeout: float = 10.0):
         if build_first:
             build()
         self.timeout = timeout
+        self.feeder = None
         self._lock = threading.Lock()
         self._buf = b""
         self._proc = subprocess.Popen(

@@ -1,5 +1,19 @@
 """``serial.*`` and ``sensor.*``: the live loop's wire protocol, the link to a board, back-ends by
-URL, and the mock board."""
+URL, and the mock board.
+
+Modules, from the wire up:
+
+- :mod:`.protocol`: framing and parsing of ``firmware/PROTOCOL.md`` (pure functions);
+- :mod:`.flow`: grbl's character counting (which command may go out now);
+- :mod:`.link`: one connection to one board, its thread, its connection steps;
+  :mod:`.snapshot`: the immutable view of a link that readers get; :mod:`.errors`: the exceptions;
+- :mod:`.backends`: one opener picking a back-end by URL scheme (``mock://``, ``sim://`` by entry
+  point, port paths, pyserial's URLs), extensible by plugins;
+- :mod:`.sharing`: one link per device in a process, conflicting link options refused;
+- :mod:`.mockboard` (the mock board on a pty), :mod:`.motion` (its axes), :mod:`.world` (its arm,
+  obstacles and IR ray, shared with the emulator's sensor feeder);
+- the nodes: :mod:`.serial_out` (``serial.out``) and :mod:`.sensor_in` (``sensor.in``).
+"""
 
 from flowgraph.cli import ParamOption
 

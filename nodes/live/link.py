@@ -1,15 +1,13 @@
-"""The host side of the serial protocol: one :class:`Link` per board, shared by the nodes.
+"""The host side of the serial protocol: a :class:`Link` is one connection to one board.
 
-A link owns a pyserial port (``serial.serial_for_url``) and a background thread that opens it,
-handshakes, reads and splits lines, dispatches replies (by sequence number), reports, status
-lines and events, retries, keeps the board's watchdog fed, and reconnects after the port
-vanishes.  Writes happen on the caller's thread (no wake-up delay) under the link's lock.
+A link opens its port with pyserial (``serial.serial_for_url``, at whatever URL or path its
+``locate`` callable names at each (re)connect: the back-ends of :mod:`.backends` supply it), and
+runs a background thread that handshakes, reads and splits lines, dispatches replies (by sequence
+number), reports, status lines and events, retries, keeps the board's watchdog fed, and
+reconnects after the port vanishes.  Writes happen on the caller's thread (no wake-up delay)
+under the link's lock.  Readers outside the link see it through :meth:`Link.snapshot`, one
+immutable :class:`~flowgraph_nodes.live.snapshot.LinkSnapshot` taken under that lock.
 
-- **Devices**: ``mock`` (or ``mock:NAME`` for separate boards) starts an in-process
-  :class:`~flowgraph_nodes.live.mockboard.MockBoard` on a pty; ``sim`` starts the firmware in the emulator via
-  ``firmware/sim/fgsim.py``; anything else is a pyserial URL or port path (``/dev/ttyACM0``,
-  ``socket://host:port``, ``rfc2217://...``).  The path is resolved again at every (re)connect,
-  so a mock board re-plugged at a new pty is found again.
 - **Flow control**: grbl's character counting: the bytes of commands sent but not yet answered
   never exceed the board's 64-byte receive buffer (``flow="count"``), or one command in flight
   (``flow="single"``).  The immediate characters ``?`` and ``!`` are not counted.
@@ -18,75 +16,39 @@ vanishes.  Writes happen on the caller's thread (no wake-up delay) under the lin
 - **Targets**: :meth:`Link.set_target` keeps only the latest; it is written when the flow
   control allows, so a link slower than the tick coalesces targets (latest wins).  After a
   reconnect or a watchdog event the latest target is sent again.
+- **Connecting** (:meth:`Link._connect`, in named steps): open the port, wait for the banner if the
+  board resets when opened (a real Uno), send ``H`` and wait for its answer, check the protocol
+  version and the axes, then start the session (watchdog, report subscription, latest target).
 - **Reconnect**: a serial exception (port gone) sets the state to ``disconnected``; the thread
   retries opening with a backoff (50 ms doubling to 1 s), handshakes, re-subscribes reports,
   re-sends the watchdog timeout and the latest target, and the state is ``connected`` again.
   A protocol version mismatch is final: state ``error`` and :class:`VersionMismatch`.
-- **Registry**: :func:`acquire` / :func:`release` share one link per device string in the process
-  (``serial.out`` and ``sensor.in`` of one graph use one connection), counted by reference.
+
+Which device to open is :mod:`.backends`' business (``mock://``, ``sim://``, ports, pyserial
+URLs); sharing one link between the nodes of a process is :mod:`.sharing`'s.  What stands alone
+lives beside this module: the send window (:mod:`.flow`), line framing
+(:class:`~flowgraph_nodes.live.protocol.LineSplitter`) and the snapshot (:mod:`.snapshot`).  The
+rest stays together, one class: the thread, the connection steps and the dispatch of the board's
+lines share one lock and one state, and splitting them would only spread that state over files.
 """
 from __future__ import annotations
 
 import collections
-import statistics
 import threading
 import time
-from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any, Callable, Sequence
 
 from . import protocol as sp
+from .errors import LinkError, VersionMismatch
+from .flow import Pending, SendWindow, check_flow
+from .snapshot import COUNTERS, LatencyStats, LinkSnapshot, latency_stats
 
-__all__ = ["Link", "LinkError", "VersionMismatch", "Pending", "acquire", "release", "open_link", "latency_stats",
-           "sim_missing", "await_handshake"]
+__all__ = ["Link", "LinkError", "VersionMismatch", "Pending", "LINK_OPTIONS", "await_handshake"]
 
-STATES = ("connecting", "connected", "disconnected", "error", "closed")
-
-
-class LinkError(RuntimeError):
-    """The link cannot do what was asked (not connected, closed, device unusable)."""
-
-
-class VersionMismatch(LinkError):
-    """The board speaks another protocol version; the host refuses to continue."""
-
-
-@dataclass
-class Pending:
-    """A command sent (or to be sent) and its fate: ``wait()`` returns the :class:`~flowgraph_nodes.live.protocol.Reply`."""
-
-    letter: str
-    args: tuple[int, ...]
-    seq: int = -1
-    data: bytes = b""
-    sent_at: float = 0.0
-    attempts: int = 0
-    reply: sp.Reply | None = None
-    error: BaseException | None = None
-    rtt: float | None = None
-    internal: bool = False
-    done: threading.Event = field(default_factory=threading.Event)
-
-    def wait(self, timeout: float | None = None) -> sp.Reply:
-        """Block until answered (or failed); raises :class:`LinkError` on failure or timeout."""
-        if not self.done.wait(timeout):
-            raise LinkError(f"no answer to {self.letter} within {timeout} s")
-        if self.error is not None:
-            raise self.error
-        assert self.reply is not None
-        return self.reply
-
-
-def latency_stats(samples: Sequence[float]) -> dict[str, float]:
-    """Last, median and 99th percentile of round trips (seconds; nan without samples).
-
-    >>> latency_stats([0.001, 0.002, 0.003])["median"]
-    0.002
-    """
-    if not samples:
-        nan = float("nan")
-        return {"last": nan, "median": nan, "p99": nan}
-    s = sorted(samples)
-    return {"last": samples[-1], "median": statistics.median(s), "p99": s[min(len(s) - 1, int(0.99 * len(s)))]}
+#: the options a link can be asked for (and re-configured with, see :meth:`Link.configure`)
+LINK_OPTIONS = ("baudrate", "flow", "ack_timeout", "retries", "wait_banner", "banner_timeout", "handshake_timeout",
+                "keepalive", "read_timeout", "write_timeout")
 
 
 class Link:
@@ -94,11 +56,18 @@ class Link:
 
     Parameters
     ----------
-    resolve
+    locate
         A callable returning the pyserial URL or path to open now (raising or returning None
-        when the port is absent), or a fixed string.
+        when the port is absent), called at every (re)connect; or a fixed string.
     name
         For messages (the device string).
+    board
+        The handle of a board a back-end started for this link (a mock board, the emulator), for tests.
+    on_close
+        Called once by :meth:`close`, after the port is closed (stops what a back-end started).
+    baudrate, flow, ack_timeout, retries
+        Port speed; flow control (``"count"`` or ``"single"``); resend a command not answered within
+        ``ack_timeout`` seconds, at most ``retries`` times.
     wait_banner
         Wait up to ``banner_timeout`` for the banner after opening (a real Uno resets when the
         port opens and its bootloader eats bytes for ~1.6 s) before sending ``H``.
@@ -108,31 +77,29 @@ class Link:
         Send a ping when the host has written nothing for a quarter of the watchdog timeout.
     """
 
-    def __init__(self, resolve: Callable[[], str | None] | str, *, name: str = "", baudrate: int = sp.BAUDRATE,
-                 flow: str = "count", ack_timeout: float = 0.25, retries: int = 5, wait_banner: bool = False,
-                 banner_timeout: float = 2.5, handshake_timeout: float = 2.0, report_ms: int = 0,
-                 watchdog_ms: int = 1000, keepalive: bool = True, read_timeout: float = 0.002,
-                 write_timeout: float = 0.5):
-        if flow not in ("count", "single"):
-            raise ValueError(f"flow must be 'count' or 'single', not {flow!r}")
-        self._resolve = resolve if callable(resolve) else (lambda: resolve)
-        self.name = name or (resolve if isinstance(resolve, str) else "link")
-        self.baudrate, self.flow = baudrate, flow
+    def __init__(self, locate: Callable[[], str | None] | str, *, name: str = "", board: Any = None,
+                 on_close: Callable[[], None] | None = None, baudrate: int = sp.BAUDRATE, flow: str = "count",
+                 ack_timeout: float = 0.25, retries: int = 5, wait_banner: bool = False, banner_timeout: float = 2.5,
+                 handshake_timeout: float = 2.0, report_ms: int = 0, watchdog_ms: int = 1000, keepalive: bool = True,
+                 read_timeout: float = 0.002, write_timeout: float = 0.5):
+        self._locate = locate if callable(locate) else (lambda: locate)
+        self.name = name or (locate if isinstance(locate, str) else "link")
+        self._window = SendWindow(check_flow(flow))
+        self.baudrate = baudrate
         self.ack_timeout, self.retries = ack_timeout, retries
         self.wait_banner, self.banner_timeout, self.handshake_timeout = wait_banner, banner_timeout, handshake_timeout
         self.report_ms, self.watchdog_ms, self.keepalive = report_ms, watchdog_ms, keepalive
         self.read_timeout, self.write_timeout = read_timeout, write_timeout
-        self.board: Any = None            # the MockBoard (device 'mock') or the emulator handle ('sim')
-        self._owned: list[Callable[[], None]] = []   # closers of what this link started
+        self.board: Any = board
+        self._on_close = on_close
         self.lock = threading.RLock()
+        # the state below changes under the lock; readers outside the link use snapshot()
         self.state = "connecting"
         self.fatal: BaseException | None = None
         self.last_error = ""
         self.board_info: dict[str, Any] = {}
         self.banner: sp.Banner | None = None
-        self.counters = {"sent": 0, "acked": 0, "errors": 0, "retries": 0, "timeouts": 0, "failed": 0,
-                         "checksum_errors": 0, "malformed": 0, "reconnects": 0, "reports": 0, "events": 0,
-                         "watchdog": 0, "estop": 0, "clamped": 0, "board_checksum_errors": 0}
+        self.counters = dict.fromkeys(COUNTERS, 0)
         self.latencies: collections.deque[float] = collections.deque(maxlen=1000)
         self.latest_report: sp.Report | None = None
         self.latest_report_time: float | None = None      # host time.time() of receipt
@@ -145,20 +112,14 @@ class Link:
         self.target_refused = ""
         self._target_dirty = False
         self._port: Any = None
-        self._rx = bytearray()
-        self._seq = 0
-        self._inflight: dict[int, Pending] = {}
-        self._queue: collections.deque[Pending] = collections.deque()
-        self._budget = 0
+        self._lines = sp.LineSplitter()
         self._last_write = 0.0
         self._status_waiters: list[threading.Event] = []
         self._connected = threading.Event()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._listeners: list[Callable[[Any], None]] = []
-        self.refcount = 0
         self._connected_once = False
-        self.peak_budget = 0        # most bytes ever unacknowledged (<= 64 with flow="count")
 
     # -- life cycle -------------------------------------------------------------------------------
     def start(self) -> "Link":
@@ -182,7 +143,7 @@ class Link:
             self._connected.wait(min(left, 0.05))
 
     def close(self) -> None:
-        """Stop the thread, close the port and whatever the link started (mock board, emulator)."""
+        """Stop the thread, close the port and whatever the link's back-end started (mock board, emulator)."""
         self._stop.set()
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout=3.0)
@@ -190,18 +151,62 @@ class Link:
         with self.lock:
             self._drop_port("closed")
             self.state = "closed"
-        for closer in reversed(self._owned):
+        closer, self._on_close = self._on_close, None
+        if closer is not None:
             try:
                 closer()
-            except Exception:  # best effort: a dead emulator must not stop the others from closing
+            except Exception:  # best effort: a dead emulator must not stop the caller from closing
                 pass
-        self._owned.clear()
 
     def __enter__(self) -> "Link":
         return self.start()
 
     def __exit__(self, *exc: Any) -> None:
         self.close()
+
+    def configure(self, **options: Any) -> None:
+        """Change link options (names in :data:`LINK_OPTIONS`) on a running link.
+
+        Port settings (``baudrate``, ``read_timeout``, ``write_timeout``) apply to the open port
+        at once; ``wait_banner`` and the handshake timeouts from the next (re)connect.
+
+        Raises
+        ------
+        TypeError
+            For a name that is not a link option.
+        ValueError
+            For a ``flow`` other than ``"count"`` or ``"single"``.
+        """
+        unknown = sorted(set(options) - set(LINK_OPTIONS))
+        if unknown:
+            raise TypeError(f"not link options: {', '.join(unknown)} (options: {', '.join(LINK_OPTIONS)})")
+        if "flow" in options:
+            check_flow(options["flow"])     # before any option changes
+        with self.lock:
+            for key, value in options.items():
+                setattr(self, key, value)
+            if self._port is not None:
+                self._apply_port_settings(self._port)
+
+    @property
+    def flow(self) -> str:
+        """``"count"`` (grbl's character counting) or ``"single"`` (one command in flight)."""
+        return self._window.flow
+
+    @flow.setter
+    def flow(self, flow: str) -> None:
+        self._window.flow = check_flow(flow)
+
+    @property
+    def peak_budget(self) -> int:
+        """The most bytes ever unacknowledged (at most 64 with ``flow="count"``)."""
+        return self._window.peak
+
+    @property
+    def options(self) -> dict[str, Any]:
+        """The link options in force, by name (:data:`LINK_OPTIONS`)."""
+        with self.lock:
+            return {key: getattr(self, key) for key in LINK_OPTIONS}
 
     # -- commands ---------------------------------------------------------------------------------
     def request(self, letter: str, *args: int) -> Pending:
@@ -284,59 +289,45 @@ class Link:
         with self.lock:
             return latency_stats(list(self.latencies))
 
-    def snapshot(self) -> dict[str, Any]:
-        """Counters, state and latency as one JSON-ready dict."""
+    def snapshot(self) -> LinkSnapshot:
+        """Everything a reader may want of the link, consistent and immutable (taken under the lock)."""
         with self.lock:
-            d: dict[str, Any] = dict(self.counters)
-            d["state"] = self.state
-            d["in_flight"] = len(self._inflight)
-        d.update({f"latency_{k}_ms": v * 1e3 for k, v in self.latency().items()})
-        return d
+            return LinkSnapshot(
+                name=self.name, state=self.state, last_error=self.last_error, fatal=self.fatal,
+                board_info=_frozen(self.board_info), banner=self.banner, counters=_frozen(self.counters),
+                latency=LatencyStats.of(list(self.latencies)), in_flight=len(self._window.in_flight),
+                peak_budget=self._window.peak, latest_report=self.latest_report,
+                report_time=self.latest_report_time, report_monotonic=self.latest_report_mono,
+                latest_status=self.latest_status, target=self.target, acked_target=self.acked_target,
+                clamp_mask=self.clamp_mask, target_refused=self.target_refused, report_ms=self.report_ms,
+                watchdog_ms=self.watchdog_ms)
 
     # -- sending (under the lock) -----------------------------------------------------------------
-    def _next_seq(self) -> int:
-        self._seq = (self._seq + 1) % sp.SEQ_MOD
-        while self._seq in self._inflight:
-            self._seq = (self._seq + 1) % sp.SEQ_MOD
-        return self._seq
-
-    def _fits(self, n: int) -> bool:
-        if self.flow == "single":
-            return not self._inflight
-        return self._budget + n <= sp.RX_BUFFER
-
     def _submit(self, p: Pending) -> None:
-        self._queue.append(p)
+        self._window.queue.append(p)
         self._pump()
 
     def _pump(self) -> None:
         """Write queued commands, then the latest target, while the flow control allows."""
         if self._port is None:
             return
-        while self._queue:
-            p = self._queue[0]
-            seq = self._next_seq()
-            data = sp.command(seq, p.letter, *p.args)
-            if not self._fits(len(data)):
-                self._seq = (self._seq - 1) % sp.SEQ_MOD
+        window = self._window
+        while window.queue:
+            p = window.queue[0]
+            framed = window.frame(p.letter, p.args)
+            if framed is None:
                 return
-            self._queue.popleft()
-            self._write_cmd(p, seq, data)
+            window.queue.popleft()
+            self._write_cmd(p, *framed)
         if self._target_dirty and self.target is not None and self.state == "connected":
-            seq = self._next_seq()
-            data = sp.command(seq, "T", *self.target)
-            if not self._fits(len(data)):
-                self._seq = (self._seq - 1) % sp.SEQ_MOD
+            framed = window.frame("T", self.target)
+            if framed is None:
                 return
             self._target_dirty = False
-            self._write_cmd(Pending("T", self.target, internal=True), seq, data)
+            self._write_cmd(Pending("T", self.target, internal=True), *framed)
 
     def _write_cmd(self, p: Pending, seq: int, data: bytes) -> None:
-        p.seq, p.data, p.attempts = seq, data, p.attempts + 1
-        p.sent_at = time.perf_counter()
-        self._inflight[seq] = p
-        self._budget += len(data)
-        self.peak_budget = max(self.peak_budget, self._budget)
+        self._window.mark_sent(p, seq, data, time.perf_counter())
         self.counters["sent"] += 1
         self._write_raw(data)
 
@@ -353,20 +344,16 @@ class Link:
         """Resend ``p`` with a new seq (a T only if it is still the latest target)."""
         if p.letter == "T" and p.internal:
             if p.args == self.target and not any(q.letter == "T" and q.args == self.target
-                                                  for q in self._inflight.values()):
+                                                  for q in self._window.in_flight.values()):
                 self.counters["retries"] += 1
                 self._target_dirty = True
             return
         if p.attempts > self.retries:
             self.counters["failed"] += 1
-            self._finish(p, error=LinkError(f"{self.name}: {p.letter} failed after {p.attempts} attempts ({why})"))
+            p.finish(error=LinkError(f"{self.name}: {p.letter} failed after {p.attempts} attempts ({why})"))
             return
         self.counters["retries"] += 1
-        self._queue.appendleft(p)
-
-    def _finish(self, p: Pending, reply: sp.Reply | None = None, error: BaseException | None = None) -> None:
-        p.reply, p.error = reply, error
-        p.done.set()
+        self._window.queue.appendleft(p)
 
     # -- the thread ------------------------------------------------------------------------------
     def _run(self) -> None:
@@ -399,25 +386,47 @@ class Link:
                 with self.lock:
                     self._drop_port(f"{type(exc).__name__}: {exc}")
 
-    def _open(self) -> Any:
+    # -- connecting, step by step -----------------------------------------------------------------
+    def _connect(self) -> None:
+        """Open, (banner), handshake, check the board, start the session; raises to retry later."""
+        self._open_port()
+        if self.wait_banner:
+            self._await_banner(self.banner_timeout, fresh=True)
+        reply = self._handshake()
+        self._start_session(self._board_info(reply))
+
+    def _open_port(self) -> None:
         import serial   # pyserial
-        url = self._resolve()
+        url = self._locate()
         if not url:
             raise serial.SerialException(f"{self.name}: port not present")
-        return serial.serial_for_url(url, baudrate=self.baudrate, timeout=self.read_timeout,
+        port = serial.serial_for_url(url, baudrate=self.baudrate, timeout=self.read_timeout,
                                      write_timeout=self.write_timeout)
-
-    def _connect(self) -> None:
-        port = self._open()
         with self.lock:
             self._port = port
-            self._rx.clear()
+            self._lines.clear()
             self.state = "connecting"
-        if self.wait_banner:
-            deadline = time.monotonic() + self.banner_timeout
+
+    def _apply_port_settings(self, port: Any) -> None:
+        """Give an open pyserial port the link's speed and timeouts (only those that differ)."""
+        try:
+            for attr, value in (("baudrate", self.baudrate), ("timeout", self.read_timeout),
+                                ("write_timeout", self.write_timeout)):
+                if getattr(port, attr) != value:
+                    setattr(port, attr, value)
+        except Exception as exc:   # a port that refuses the setting is as good as gone: reconnect with it
+            self._drop_port(f"could not apply the port settings: {exc}")
+
+    def _await_banner(self, timeout: float, fresh: bool = False) -> None:
+        """Read until the board's banner arrives (``fresh``: a new one) or ``timeout`` passes."""
+        if fresh:
             self.banner = None
-            while self.banner is None and time.monotonic() < deadline:
-                self._read_once()
+        deadline = time.monotonic() + timeout
+        while self.banner is None and time.monotonic() < deadline and self._port is not None:
+            self._read_once()
+
+    def _handshake(self) -> sp.Reply:
+        """Send ``H <version>`` and wait for its answer (retried on timeouts like any command)."""
         with self.lock:
             h = Pending("H", (sp.PROTOCOL_VERSION,), internal=True)
             self._submit(h)
@@ -432,15 +441,17 @@ class Link:
                 raise LinkError(f"{self.name}: port lost during the handshake")
         if h.error is not None:
             raise h.error
-        reply = h.reply
-        assert reply is not None
+        assert h.reply is not None
+        return h.reply
+
+    def _board_info(self, reply: sp.Reply) -> dict[str, Any]:
+        """The board's answer to ``H`` as firmware, version, protocol and axes; refuses another protocol."""
         if not reply.ok:
             if reply.code == sp.ERR_VERSION:
-                deadline = time.monotonic() + min(self.banner_timeout, 0.5)
-                while self.banner is None and time.monotonic() < deadline and self._port is not None:
-                    self._read_once()      # the banner names the board's version
-                theirs = (f"the board ({self.banner.firmware} {self.banner.version}) speaks protocol "
-                          f"version {self.banner.protocol}") if self.banner else "the board speaks another protocol version"
+                self._await_banner(min(self.banner_timeout, 0.5))      # the banner names the board's version
+                b = self.banner
+                theirs = (f"the board ({b.firmware} {b.version}) speaks protocol version {b.protocol}" if b
+                          else "the board speaks another protocol version")
                 raise VersionMismatch(f"{self.name}: protocol version mismatch: this host speaks protocol version "
                                       f"{sp.PROTOCOL_VERSION}, {theirs}; refusing to continue (update the firmware "
                                       f"or the host)")
@@ -455,8 +466,12 @@ class Link:
                                   f"{sp.PROTOCOL_VERSION}, the board ({name} {version}) speaks {proto}; refusing to continue")
         if axes != sp.AXES:
             raise VersionMismatch(f"{self.name}: the board has {axes} axes, this host drives {sp.AXES}")
+        return {"firmware": name, "version": version, "protocol": proto, "axes": axes}
+
+    def _start_session(self, board_info: dict[str, Any]) -> None:
+        """Connected: send the watchdog timeout, the report subscription and the latest target."""
         with self.lock:
-            self.board_info = {"firmware": name, "version": version, "protocol": proto, "axes": axes}
+            self.board_info = board_info
             if self._connected_once:
                 self.counters["reconnects"] += 1
             self._connected_once = True
@@ -482,13 +497,11 @@ class Link:
             if self.state not in ("error", "closed"):
                 self.state = "disconnected"
             self.last_error = why
-        for p in list(self._inflight.values()) + list(self._queue):
+        for p in self._window.drain():
             if not p.internal:
-                self._finish(p, error=LinkError(f"{self.name}: disconnected ({why})"))
-        self._inflight.clear()
-        self._queue.clear()
-        self._budget = 0
+                p.finish(error=LinkError(f"{self.name}: disconnected ({why})"))
 
+    # -- reading and dispatching ------------------------------------------------------------------
     def _read_once(self) -> None:
         port = self._port
         if port is None:
@@ -500,28 +513,14 @@ class Link:
                 data += port.read(n)
         if not data:
             return
-        self._rx += data
-        while True:
-            i = self._rx.find(b"\n")
-            if i < 0:
-                break
-            line = bytes(self._rx[:i])
-            del self._rx[:i + 1]
+        overflows = self._lines.overflows
+        for line in self._lines.feed(data):
             self._line(line)
-        if len(self._rx) > 256:            # no newline in a long time: noise
-            self._rx.clear()
+        if self._lines.overflows != overflows:
             with self.lock:
                 self.counters["malformed"] += 1
 
     def _line(self, line: bytes) -> None:
-        line = line.rstrip(b"\r")
-        # noise before a line (e.g. the Uno's bootloader or garbage bytes): skip to printable text
-        start = 0
-        while start < len(line) and not (0x20 < line[start] < 0x7F):
-            start += 1
-        line = line[start:]
-        if not line:
-            return
         now = time.perf_counter()
         with self.lock:
             try:
@@ -545,13 +544,7 @@ class Link:
                 for ev in waiters:
                     ev.set()
             elif isinstance(msg, sp.Event):
-                self.counters["events"] += 1
-                if msg.name in ("watchdog", "estop"):
-                    self.counters[msg.name] += 1
-                self.events.append((time.time(), msg.name))
-                if msg.name == "watchdog" and self.target is not None and self.state == "connected":
-                    self._target_dirty = True      # resume: the board held where it stopped
-                    self._pump()
+                self._event(msg)
             elif isinstance(msg, sp.Banner):
                 self.banner = msg
         for fn in self._listeners:
@@ -560,186 +553,70 @@ class Link:
             except Exception:  # a listener's bug must not kill the reader thread
                 pass
 
+    def _event(self, msg: sp.Event) -> None:
+        self.counters["events"] += 1
+        if msg.name in ("watchdog", "estop"):
+            self.counters[msg.name] += 1
+        self.events.append((time.time(), msg.name))
+        if msg.name == "watchdog" and self.target is not None and self.state == "connected":
+            self._target_dirty = True      # resume: the board held where it stopped
+            self._pump()
+
     def _reply(self, r: sp.Reply, now: float) -> None:
         if r.seq is None:                   # "err - 1": the board could not read the seq
             self.counters["board_checksum_errors"] += 1
             return
-        p = self._inflight.pop(r.seq, None)
+        p = self._window.answered(r.seq)
         if p is None:                       # a late answer to a command already timed out
             return
-        self._budget -= len(p.data)
         if r.ok:
-            self.counters["acked"] += 1
-            p.rtt = now - p.sent_at
-            self.latencies.append(p.rtt)
-            if p.letter == "T":
-                self.acked_target = p.args
-                try:
-                    self.clamp_mask = int(r.values[0]) if r.values else 0
-                except ValueError:
-                    self.clamp_mask = 0
-                if self.clamp_mask:
-                    self.counters["clamped"] += 1
-                self.target_refused = ""
-            self._finish(p, reply=r)
+            self._accepted(p, r, now)
         elif r.code == sp.ERR_CHECKSUM:
             self.counters["board_checksum_errors"] += 1
             self._retry(p, "checksum error")
         elif r.code == sp.ERR_NO_HANDSHAKE and p.letter != "H":
             self.counters["errors"] += 1
-            self._finish(p, reply=r)
+            p.finish(reply=r)
             self._drop_port("the board lost the handshake (reset?)")
             return
         else:
             self.counters["errors"] += 1
             if p.letter == "T":
                 self.target_refused = f"err {r.code}: {r.message}"
-            self._finish(p, reply=r)
+            p.finish(reply=r)
         self._pump()
 
+    def _accepted(self, p: Pending, r: sp.Reply, now: float) -> None:
+        self.counters["acked"] += 1
+        p.rtt = now - p.sent_at
+        self.latencies.append(p.rtt)
+        if p.letter == "T":
+            self.acked_target = p.args
+            try:
+                self.clamp_mask = int(r.values[0]) if r.values else 0
+            except ValueError:
+                self.clamp_mask = 0
+            if self.clamp_mask:
+                self.counters["clamped"] += 1
+            self.target_refused = ""
+        p.finish(reply=r)
+
     def _check_timeouts(self) -> None:
-        now = time.perf_counter()
-        late = [p for p in self._inflight.values() if now - p.sent_at > self.ack_timeout]
+        late = self._window.overdue(time.perf_counter(), self.ack_timeout)
         for p in late:
-            del self._inflight[p.seq]
-            self._budget -= len(p.data)
             self.counters["timeouts"] += 1
             self._retry(p, "timeout")
         if late:
             self._pump()
 
     def _keep_alive(self) -> None:
-        if (self.keepalive and self.state == "connected" and self.watchdog_ms > 0 and not self._inflight
+        if (self.keepalive and self.state == "connected" and self.watchdog_ms > 0 and not self._window.in_flight
                 and time.monotonic() - self._last_write > self.watchdog_ms / 4000.0):
             self._submit(Pending("P", (), internal=True))
 
 
-# -- devices and the process-wide registry ----------------------------------------------------------
-_registry: dict[str, Link] = {}
-_registry_lock = threading.Lock()
-
-
-def _fgsim() -> Any:
-    """``firmware/sim/fgsim.py`` (the firmware folder is not an installed package: imported by path)."""
-    import importlib
-    import sys
-    from pathlib import Path
-    root = str(Path(__file__).resolve().parents[2])
-    if root not in sys.path:
-        sys.path.insert(0, root)
-    try:
-        return importlib.import_module("firmware.sim.fgsim")
-    except ImportError as exc:
-        raise LinkError(f"device 'sim': cannot import firmware/sim/fgsim.py ({exc})") from exc
-
-
-def sim_missing() -> str | None:
-    """Why the emulated board cannot run here (None when it can)."""
-    try:
-        return _fgsim().missing()
-    except LinkError as exc:
-        return str(exc)
-
-
-def _sim_board() -> tuple[Any, str, Callable[[], None]]:
-    """Start the emulated board through ``firmware/sim/fgsim.py``; (handle, pty path, closer)."""
-    fgsim = _fgsim()
-    why = fgsim.missing()
-    if why:
-        raise LinkError(f"device 'sim': the firmware or the emulator harness cannot be built here: {why}; "
-                        f"use --device mock")
-    try:
-        sim = fgsim.EmulatedBoard()
-    except Exception as exc:   # HarnessError (build or start failed), OSError
-        raise LinkError(f"device 'sim': could not start the emulator: {type(exc).__name__}: {exc}") from exc
-    feeder = SensorFeeder(sim)
-    feeder.start()
-    sim.feeder = feeder          # tests compare the reports with what it simulates
-
-    def close() -> None:
-        feeder.stop()
-        sim.close()
-    return sim, sim.pty, close
-
-
-def sharp_millivolts(distance_m: float) -> int:
-    """The Sharp GP2Y0A21 output for a distance (inverse of PROTOCOL.md's d_cm = 27.86 V^-1.15).
-
-    Out of range (0 or beyond 80 cm) gives 200 mV, below the firmware's 0.4 V floor.
-
-    >>> sharp_millivolts(0.30), sharp_millivolts(0.0)
-    (938, 200)
-    """
-    d_cm = distance_m * 100.0
-    if not 10.0 <= d_cm <= 80.0:
-        return 200
-    return int(round(1000.0 * (27.86 / d_cm) ** (1 / 1.15)))
-
-
-class SensorFeeder:
-    """Drives the emulated board's analog inputs from the mock board's sensor physics.
-
-    The emulator runs the real firmware but has no world around it: every
-    ``period`` seconds this thread reads the axis positions from the harness's
-    STEP counters, casts the IR ray from the constant-curvature tip pose
-    against the mock board's obstacles (:meth:`flowgraph_nodes.live.mockboard.MockBoard.sense`'s
-    model) and sets A0 (Sharp curve) and A1 (LM35, 10 mV per degC), so the
-    ``sim`` loop is closed like the ``mock`` one.
-    """
-
-    def __init__(self, sim: Any, period: float = 0.01) -> None:
-        from .mockboard import Kinematics, default_obstacles
-
-        self.sim, self.period = sim, period
-        self.kin, self.obstacles = Kinematics(), default_obstacles()
-        self.temperature = 24.0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="fgsim-sensors", daemon=True)
-
-    def sense(self, steps: Sequence[int]) -> tuple[float, float]:
-        from .mockboard import nearest_obstacle
-
-        best, temp = nearest_obstacle(self.kin, self.obstacles, steps)
-        return best, (temp if temp is not None and best <= 0.8 else self.temperature)
-
-    def start(self) -> None:
-        self._thread.start()
-
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread.is_alive() and threading.current_thread() is not self._thread:
-            self._thread.join(timeout=2.0)
-
-    def _run(self) -> None:
-        while not self._stop.wait(self.period):
-            try:
-                distance, temperature = self.sense(self.sim.steps())
-                self.sim.set_adc(0, sharp_millivolts(distance))
-                self.sim.set_adc(1, int(round(temperature * 10.0)))
-            except Exception:      # the harness went away (closing): nothing left to feed
-                return
-
-
-def open_link(device: str, **options: Any) -> Link:
-    """A new, started :class:`Link` for a device string (not shared: see :func:`acquire`)."""
-    if device == "mock" or device.startswith("mock:"):
-        from .mockboard import MockBoard
-        board = MockBoard().start()
-        link = Link(lambda: board.path, name=device, **options)
-        link.board = board
-        link._owned.append(board.stop)
-    elif device == "sim":
-        sim, path, closer = _sim_board()
-        # resolved at every (re)connect: a re-plugged emulated board has a new pty path; it resets
-        # when the port opens, like an Uno, so wait for its banner instead of losing the first H
-        options.setdefault("wait_banner", True)
-        link = Link(lambda: sim.pty, name=device, **options)
-        link.board = sim
-        link._owned.append(closer)
-    else:
-        options.setdefault("wait_banner", not device.startswith(("socket://", "loop://", "rfc2217://")))
-        link = Link(device, name=device, **options)
-    return link.start()
+def _frozen(mapping: dict[str, Any]) -> MappingProxyType[str, Any]:
+    return MappingProxyType(dict(mapping))
 
 
 def await_handshake(link: Link, timeout: float) -> Link:
@@ -753,25 +630,3 @@ def await_handshake(link: Link, timeout: float) -> Link:
     except LinkError:
         pass
     return link
-
-
-def acquire(device: str, **options: Any) -> Link:
-    """The shared link of ``device`` (started on first use); pair each call with :func:`release`."""
-    with _registry_lock:
-        link = _registry.get(device)
-        if link is None or link.state == "closed":
-            link = open_link(device, **options)
-            _registry[device] = link
-        link.refcount += 1
-        return link
-
-
-def release(link: Link) -> None:
-    """Drop one reference; the last one closes the link."""
-    with _registry_lock:
-        link.refcount -= 1
-        if link.refcount > 0:
-            return
-        if _registry.get(link.name) is link:
-            del _registry[link.name]
-    link.close()

@@ -1,31 +1,20 @@
 """A pure-Python mock of the flowgraph board, speaking ``firmware/PROTOCOL.md`` over a pseudo-terminal.
 
-The board runs in a thread (:class:`MockBoard`, ``start()`` / ``stop()``) or as a command
+Design: the board runs in a thread (:class:`MockBoard`, ``start()`` / ``stop()``) or as a command
 (``flowgraph mock-board``, :func:`main`).  The host opens :attr:`MockBoard.path` (the pty's slave,
-in raw mode) with pyserial exactly as it opens a real board, so one code path serves all.
+in raw mode) with pyserial exactly as it opens a real board, so one code path serves all.  This
+module is the board: its pty, its protocol session and its command table; what it drives and
+senses is elsewhere: the motors' motion profile in :mod:`.motion`, the arm, the obstacles and the
+IR ray in :mod:`.world` (shared with the emulator's sensor feeder).
 
 Model
 -----
-- **Motors**: three axes, each approaching its target with a trapezoidal profile (velocity toward
-  the target limited by ``max speed``, by ``accel`` and by the braking distance
-  ``sqrt(2 accel |d|)``), clamped to the travel limits; defaults as in the protocol
-  (-20000..20000 steps, 4000 steps/s, 20000 steps/s^2).  ``S`` and the watchdog decelerate to rest
-  and hold; ``!`` stops at once and latches until ``X``.
-- **Tendons** (the same convention as ``graphs/live_track.yaml``): a positive step pays tendon
-  out; ``dL_i = steps_i / (steps_per_rev * microsteps) * 2 pi * winder_radius`` (defaults 200
-  steps/rev, 16 microsteps, 10 mm winder radius).
-- **End effector**: a constant-curvature arm (Webster and Jones 2010; the model of
-  :mod:`flowgraph_nodes.robot.curvature`, extensible) of rest length ``length`` (0.15 m) with three tendons at
-  radius ``tendon_radius`` (0.05 m) and angles 0, 120, 240 deg.  With ``dL`` the tendon length
-  changes and ``m`` their mean, the bend is
-  ``theta d (cos phi, sin phi) = -(2/3) sum_i (dL_i - m) (cos phi_i, sin phi_i)`` (the arm bends
-  toward the shortened tendon) and the arc length is ``length + m``.  The tip lies at
-  ``(r (1 - cos theta) cos phi, r (1 - cos theta) sin phi, r sin theta)`` with ``r = s / theta``;
-  the sensor looks along the tip tangent ``(sin theta cos phi, sin theta sin phi, cos theta)``.
-- **IR sensor**: a ray from the tip along the tangent against the obstacle meshes (trimesh's
-  ray query when it works here, else a vectorised Moller-Trumbore in numpy); reported in mm
-  when the hit is within 0.10..0.80 m (the Sharp sensor's range), else 0.  Default obstacle: a
-  1 m square plate 0.45 m above the base.
+- **Motors**: three :class:`~flowgraph_nodes.live.motion.Axis`, trapezoidal profiles clamped to
+  the travel limits; defaults as in the protocol (-20000..20000 steps, 4000 steps/s, 20000
+  steps/s^2).  ``S`` and the watchdog decelerate to rest and hold; ``!`` stops at once and
+  latches until ``X``.
+- **IR sensor**: the ray of :func:`~flowgraph_nodes.live.world.nearest_obstacle` from the tip
+  pose; reported in mm when the hit is within 0.10..0.80 m (the Sharp sensor's range), else 0.
 - **Temperature**: ``temperature`` (degC), or an obstacle's own temperature when the ray hits it
   (a warm target in view).
 
@@ -50,168 +39,16 @@ import termios
 import threading
 import time
 import tty
-from dataclasses import dataclass
-from typing import Any, Sequence
-
-import numpy as np
+from typing import Any
 
 from . import protocol as sp
-from ..robot.curvature import arc_frame, arc_position, fit_tendons
+from .motion import Axis
+from .world import Kinematics, Obstacle, default_obstacles, load_obstacle, nearest_obstacle, raycast
 
-__all__ = ["MockBoard", "Axis", "Kinematics", "raycast", "main"]
+# Axis, Kinematics and raycast are the board's parts, importable from here as before
+__all__ = ["MockBoard", "Axis", "Kinematics", "raycast", "main", "FW_VERSION"]
 
 FW_VERSION = "1.0.0-mock"
-
-
-@dataclass
-class Axis:
-    """One stepper axis: position and velocity (floats), target and limits (steps, steps/s, steps/s^2)."""
-
-    lo: int = -20000
-    hi: int = 20000
-    max_speed: float = 4000.0
-    accel: float = 20000.0
-    pos: float = 0.0
-    vel: float = 0.0
-    target: int = 0
-
-    @property
-    def steps(self) -> int:
-        return int(round(self.pos))
-
-    @property
-    def moving(self) -> bool:
-        return self.vel != 0.0 or self.steps != self.target
-
-    def clamp(self, value: int) -> tuple[int, bool]:
-        v = min(max(value, self.lo), self.hi)
-        return v, v != value
-
-    def stop_target(self) -> int:
-        """Where a deceleration at ``accel`` from the current velocity comes to rest."""
-        d = self.vel * self.vel / (2 * self.accel) if self.accel > 0 else 0.0
-        return int(round(self.pos + math.copysign(d, self.vel)))
-
-    def update(self, dt: float) -> None:
-        """Advance by ``dt``: accelerate toward the target, brake so as to stop on it (no overshoot).
-
-        The braking speed is the discrete one: from ``k a dt`` the axis stops after
-        ``a dt^2 k (k + 1) / 2``, so ``k = (sqrt(8 |d| / (a dt^2) + 1) - 1) / 2`` for a distance ``d``.
-        """
-        if dt <= 0:
-            return
-        d = self.target - self.pos
-        adt = self.accel * dt
-        if abs(d) < 0.5 and abs(self.vel) <= adt:
-            self.pos, self.vel = float(self.target), 0.0
-            return
-        k = (math.sqrt(8 * abs(d) / (adt * dt) + 1) - 1) / 2
-        want = math.copysign(min(self.max_speed, k * adt), d)
-        self.vel += max(-adt, min(adt, want - self.vel))
-        step = self.vel * dt
-        if abs(step) >= abs(d) and (step > 0) == (d > 0):   # arrives within this update
-            self.pos = float(self.target)
-            if abs(self.vel) <= 2 * adt:      # the last braking step lands on the target
-                self.vel = 0.0
-        else:
-            self.pos += step
-
-
-@dataclass
-class Kinematics:
-    """Steps -> tendon length changes -> constant-curvature tip pose (see the module docstring).
-
-    The arc is :mod:`flowgraph_nodes.robot.curvature`'s model of an extensible segment: the tendons' common-mode
-    change lengthens the arc.
-    """
-
-    length: float = 0.15
-    tendon_radius: float = 0.05
-    winder_radius: float = 0.01
-    steps_per_rev: int = 200
-    microsteps: int = 16
-    angles: tuple[float, ...] = (0.0, 2 * math.pi / 3, 4 * math.pi / 3)
-
-    def tendon_dL(self, steps: Sequence[float]) -> np.ndarray:
-        return np.asarray(steps, float) / (self.steps_per_rev * self.microsteps) * 2 * math.pi * self.winder_radius
-
-    def tip(self, steps: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
-        """Tip position and unit direction (base frame, metres) for axis positions in steps.
-
-        >>> p, d = Kinematics().tip([0, 0, 0])
-        >>> p.round(3).tolist(), d.tolist()
-        ([0.0, 0.0, 0.15], [0.0, 0.0, 1.0])
-        """
-        dL = self.tendon_dL(steps)
-        # the bend from the tendons' fit; their common mode stretches the arc (never below 1 um)
-        theta, phi, extension, _ = fit_tendons(dL, self.tendon_radius, self.angles)
-        arc = max(self.length + float(extension), 1e-6)
-        return arc_position(theta, phi, arc), arc_frame(theta, phi)[:, 2]
-
-
-def _moller_trumbore(tris: np.ndarray, origin: np.ndarray, direction: np.ndarray) -> float:
-    """Distance along a ray to the nearest triangle (inf if none); tris is (n, 3, 3)."""
-    v0, v1, v2 = tris[:, 0], tris[:, 1], tris[:, 2]
-    e1, e2 = v1 - v0, v2 - v0
-    p = np.cross(direction, e2)
-    det = np.einsum("ij,ij->i", e1, p)
-    ok = np.abs(det) > 1e-12
-    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-    t = origin - v0
-    u = np.einsum("ij,ij->i", t, p) * inv
-    q = np.cross(t, e1)
-    v = (q @ direction) * inv
-    dist = np.einsum("ij,ij->i", e2, q) * inv
-    hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (dist > 1e-9)
-    return float(dist[hit].min()) if hit.any() else math.inf
-
-
-_TRIMESH_RAY_WORKS: bool | None = None
-
-
-def raycast(mesh: Any, origin: Sequence[float], direction: Sequence[float]) -> float:
-    """Distance from ``origin`` along unit ``direction`` to ``mesh`` (a trimesh.Trimesh); inf if missed.
-
-    Uses ``mesh.ray.intersects_location`` when trimesh's ray module works on this machine (it
-    needs rtree for its triangle tree), else the same query in numpy (Moller-Trumbore).
-
-    >>> import trimesh
-    >>> raycast(trimesh.creation.box((1, 1, 0.1)), [0, 0, -1], [0, 0, 1])
-    0.95
-    """
-    global _TRIMESH_RAY_WORKS
-    o = np.asarray(origin, float)
-    d = np.asarray(direction, float)
-    if _TRIMESH_RAY_WORKS is not False:
-        try:
-            locs, _, _ = mesh.ray.intersects_location([o], [d])
-            _TRIMESH_RAY_WORKS = True
-            if len(locs) == 0:
-                return math.inf
-            return round(float(np.min((np.asarray(locs) - o) @ d)), 12)
-        except ImportError:          # rtree / embree missing: fall back once, for good
-            _TRIMESH_RAY_WORKS = False
-    return round(_moller_trumbore(np.asarray(mesh.triangles, float), o, d), 12)
-
-
-def nearest_obstacle(kin: "Kinematics", obstacles: list[tuple[Any, float | None]],
-                     steps: Sequence[float]) -> tuple[float, float | None]:
-    """Distance along the IR ray from the tip pose to the nearest obstacle (inf if none), and its temperature."""
-    origin, direction = kin.tip(steps)
-    best, temp = math.inf, None
-    for mesh, t in obstacles:
-        d = raycast(mesh, origin, direction)
-        if d < best:
-            best, temp = d, t
-    return best, temp
-
-
-def default_obstacles() -> list[tuple[Any, float | None]]:
-    """A 1 m square plate, 20 mm thick, its underside 0.45 m above the base (no temperature)."""
-    import trimesh
-    plate = trimesh.creation.box((1.0, 1.0, 0.02))
-    plate.apply_translation([0, 0, 0.46])
-    return [(plate, None)]
 
 
 class MockBoard:
@@ -220,7 +57,7 @@ class MockBoard:
     Parameters
     ----------
     obstacles
-        ``[(trimesh.Trimesh, temperature degC or None), ...]``; default :func:`default_obstacles`.
+        ``[(trimesh.Trimesh, temperature degC or None), ...]``; default :func:`~flowgraph_nodes.live.world.default_obstacles`.
     rate
         Motion updates per second (the thread also wakes on every received byte).
     protocol_version
@@ -238,7 +75,7 @@ class MockBoard:
     >>> board.stop()
     """
 
-    def __init__(self, obstacles: list[tuple[Any, float | None]] | None = None, *, rate: float = 1000.0,
+    def __init__(self, obstacles: list[Obstacle] | None = None, *, rate: float = 1000.0,
                  protocol_version: int = sp.PROTOCOL_VERSION, temperature: float = 22.5,
                  drop_rate: float = 0.0, corrupt_rate: float = 0.0, seed: int | None = None,
                  kinematics: Kinematics | None = None, min_range: float = 0.10, max_range: float = 0.80):
@@ -596,14 +433,6 @@ class MockBoard:
         raise sp.CommandError(sp.ERR_UNKNOWN, seq)  # pragma: no cover - parse_command checks letters
 
 
-def _load_obstacle(spec: str) -> tuple[Any, float | None]:
-    """``MESH`` or ``MESH@TEMP`` (a mesh file trimesh can read; TEMP in degC makes it a warm target)."""
-    import trimesh
-    path, _, temp = spec.partition("@")
-    mesh = trimesh.load(path, force="mesh")
-    return mesh, (float(temp) if temp else None)
-
-
 def main(argv: list[str] | None = None) -> int:
     """``flowgraph mock-board``: run a mock board on a pty, print its path, until Ctrl-C."""
     ap = argparse.ArgumentParser(prog="flowgraph mock-board",
@@ -620,7 +449,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--link", metavar="PATH", help="also make a symlink PATH to the pty")
     args = ap.parse_args(argv)
     try:
-        obstacles = [_load_obstacle(s) for s in args.obstacle] or None
+        obstacles = [load_obstacle(s) for s in args.obstacle] or None
     except Exception as exc:  # unreadable mesh: say which
         print(f"flowgraph mock-board: cannot read obstacle: {type(exc).__name__}: {exc}", file=os.sys.stderr)
         return 2

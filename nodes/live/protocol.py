@@ -1,10 +1,11 @@
 """The flowgraph serial protocol, version 1 (``firmware/PROTOCOL.md``): framing and parsing.
 
-Pure functions and small dataclasses, shared by the host link (``nodes/live/link.py``) and the
-mock board (``nodes/live/mockboard.py``).  Every line is ``<body>*<XX>\\n`` where ``XX`` is the XOR
+Pure functions and small dataclasses, shared by the host link (:mod:`flowgraph_nodes.live.link`)
+and the mock board (:mod:`flowgraph_nodes.live.mockboard`).  Every line is ``<body>*<XX>\\n`` where ``XX`` is the XOR
 of the body's bytes as two uppercase hex digits (as NMEA).
 
-Host side: :func:`command` frames a command, :func:`parse_line` turns a board line into a
+Host side: :func:`command` frames a command, :class:`LineSplitter` cuts the bytes read into
+lines, :func:`parse_line` turns a board line into a
 :class:`Reply`, :class:`Report`, :class:`Status`, :class:`Event` or :class:`Banner`, and raises
 :class:`ChecksumError` or :class:`MalformedLine` (both :class:`ProtocolError`) for lines that
 must be counted and dropped.  Board side: :func:`parse_command` (raises :class:`CommandError`
@@ -34,7 +35,7 @@ __all__ = [
     "ERR_VERSION", "ERROR_CODES", "FLAG_MOVING", "FLAG_WATCHDOG", "FLAG_ESTOP", "FLAG_CLAMPED",
     "ProtocolError", "ChecksumError", "MalformedLine", "CommandError",
     "Reply", "Report", "Status", "Event", "Banner", "Message",
-    "checksum", "frame", "command", "parse_line", "parse_command", "ok_line", "err_line",
+    "checksum", "frame", "command", "parse_line", "parse_command", "ok_line", "err_line", "LineSplitter",
 ]
 
 PROTOCOL_VERSION = 1
@@ -306,3 +307,51 @@ def ok_line(seq: int, *values: object) -> bytes:
 def err_line(seq: int | None, code: int) -> bytes:
     """Board side: a framed ``err <seq> <code>`` line (``err - <code>`` without a seq)."""
     return frame(f"err {'-' if seq is None else seq} {code}")
+
+
+class LineSplitter:
+    """Host side: the bytes read from the port, as they come, cut into lines.
+
+    A line loses its ``\\r\\n`` and any noise before its first printable byte (a bootloader's
+    bytes, garbage on the wire); empty lines are dropped.  Bytes without a newline for longer
+    than ``limit`` are noise too: they are discarded and counted in :attr:`overflows`.
+
+    >>> lines = LineSplitter()
+    >>> lines.feed(b"\\x00\\xffok 1*17\\r\\nok")
+    [b'ok 1*17']
+    >>> lines.feed(b" 2*16\\n")
+    [b'ok 2*16']
+    """
+
+    def __init__(self, limit: int = 256):
+        self.limit = limit
+        self.overflows = 0
+        self._buf = bytearray()
+
+    def feed(self, data: bytes) -> list[bytes]:
+        """The complete lines that ``data`` ends (the rest waits for the next call)."""
+        self._buf += data
+        lines = []
+        while True:
+            i = self._buf.find(b"\n")
+            if i < 0:
+                break
+            line = _printable_tail(bytes(self._buf[:i]).rstrip(b"\r"))
+            del self._buf[:i + 1]
+            if line:
+                lines.append(line)
+        if len(self._buf) > self.limit:            # no newline in a long time: noise
+            self._buf.clear()
+            self.overflows += 1
+        return lines
+
+    def clear(self) -> None:
+        """Forget a partial line (a new port, a new stream)."""
+        self._buf.clear()
+
+
+def _printable_tail(line: bytes) -> bytes:
+    start = 0
+    while start < len(line) and not (0x20 < line[start] < 0x7F):
+        start += 1
+    return line[start:]

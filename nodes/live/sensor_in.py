@@ -1,20 +1,22 @@
 """Reading the board: ``sensor.in`` turns the periodic reports into distance, temperature and positions.
 
-It shares the link of its ``device`` with ``serial.out`` (see ``nodes/live/serial_out.py``), subscribes to
-reports every ``period_ms`` and expires itself every tick to pick up the newest report.  Lines with
-a bad checksum or content are counted by the link and dropped; they never reach the graph.
+Design: it shares the link of its ``device`` with ``serial.out`` (:mod:`.sharing`; see
+:mod:`.serial_out` for devices), subscribes to reports every ``period_ms`` and expires itself
+every tick to pick up the newest report from the link's snapshot.  Lines with a bad checksum or
+content are counted by the link and dropped; they never reach the graph.
 """
 from __future__ import annotations
 
 import math
-import time
 from typing import Any
 
 import numpy as np
 
 from flowgraph import Node, Output, Param
 
-from . import link as _link
+from . import sharing
+from .backends import DEVICE_DOC
+from .link import await_handshake
 
 __all__ = ["SensorIn"]
 
@@ -29,7 +31,7 @@ class SensorIn(Node):
     """
 
     type_name = "sensor.in"
-    device = Param("mock", type=str, doc="mock, mock:NAME, sim, a port path or a pyserial URL")
+    device = Param("mock", type=str, doc=DEVICE_DOC)
     period_ms = Param(20, type=int, unit="ms", doc="report period asked of the board (10..10000)")
     stale_after = Param(0.1, type=float, unit="s", doc="a report older than this is stale")
     connect_timeout = Param(3.0, type=float, unit="s", doc="how long setup waits for the first handshake")
@@ -46,34 +48,32 @@ class SensorIn(Node):
     state = Output(type=str, doc="link state")
 
     def setup(self) -> None:
-        self.link = _link.acquire(self.params["device"])
+        self.link = sharing.acquire(self.params["device"], owner=self.id)
         self.link.subscribe(int(self.params["period_ms"]))
-        _link.await_handshake(self.link, float(self.params["connect_timeout"]))
+        await_handshake(self.link, float(self.params["connect_timeout"]))
 
     def tick(self, dt: float) -> bool:
         return True
 
     def compute(self) -> dict[str, Any]:
-        link = self.link
-        if link.fatal is not None:
-            raise link.fatal
-        with link.lock:
-            r, t_host, t_mono = link.latest_report, link.latest_report_time, link.latest_report_mono
-            malformed = link.counters["checksum_errors"] + link.counters["malformed"]
-            count = link.counters["reports"]
+        snap = self.link.snapshot()
+        if snap.fatal is not None:
+            raise snap.fatal
+        r = snap.latest_report
+        malformed = snap.counters["checksum_errors"] + snap.counters["malformed"]
         if r is None:
             return {"distance": math.nan, "temperature": math.nan, "positions": np.zeros(3, dtype=int), "flags": 0,
                     "board_ms": 0, "host_time": math.nan, "age": math.inf, "stale": True, "reports": 0,
-                    "malformed": malformed, "state": link.state}
-        age = max(0.0, time.monotonic() - t_mono)
+                    "malformed": malformed, "state": snap.state}
+        age = snap.report_age()
         return {"distance": r.distance_mm / 1000.0, "temperature": r.temperature_centi / 100.0,
-                "positions": np.array(r.positions, dtype=int), "flags": r.flags, "board_ms": r.ms, "host_time": t_host,
-                "age": age, "stale": age > float(self.params["stale_after"]), "reports": count,
-                "malformed": malformed, "state": link.state}
+                "positions": np.array(r.positions, dtype=int), "flags": r.flags, "board_ms": r.ms,
+                "host_time": snap.report_time, "age": age, "stale": age > float(self.params["stale_after"]),
+                "reports": snap.counters["reports"], "malformed": malformed, "state": snap.state}
 
     def close(self) -> None:
         link = getattr(self, "link", None)
         if link is None:
             return
         self.link = None
-        _link.release(link)
+        sharing.release(link, owner=self.id)

@@ -1,11 +1,15 @@
 """Driving the board: ``serial.out`` sends axis targets over the serial protocol.
 
-Design: a node names its board with the ``device`` param (``mock``, ``mock:NAME``, ``sim``, a
-port path such as ``/dev/ttyACM0`` or a pyserial URL); ``flowgraph run --device VALUE`` sets it on
-every node that has one.  The connection itself is a :class:`flowgraph_nodes.live.link.Link` shared through a
-process-wide registry keyed by the device string, so ``serial.out`` and ``sensor.in`` in one graph
-talk over one port.  The link runs in a background thread (reading, acknowledgements, retries,
-watchdog keep-alive, reconnects); the node never waits on the port during a tick.
+Design: a node names its board with the ``device`` param, a URL whose scheme picks the back-end
+(:mod:`.backends`: ``mock://`` or ``mock``, ``sim://`` or ``sim``, a port path such as
+``/dev/ttyACM0``, ``socket://host:port`` and the other pyserial URLs); ``flowgraph run --device
+VALUE`` sets it on every node that has one.  The connection itself is a
+:class:`~flowgraph_nodes.live.link.Link` shared through :mod:`.sharing` (one per device in the
+process), so ``serial.out`` and ``sensor.in`` in one graph talk over one port; nodes that ask
+for the same device with different link options get an error naming both.  The link runs in a
+background thread (reading, acknowledgements, retries, watchdog keep-alive, reconnects); the
+node never waits on the port during a tick, and reads the link only through its public
+snapshot (:meth:`~flowgraph_nodes.live.link.Link.snapshot`) and methods.
 
 ``serial.out`` sends a ``T`` command only when the target changes; if the link is slower than the
 tick, only the latest target is sent (latest wins).  Its outputs refresh every tick.
@@ -14,22 +18,21 @@ from __future__ import annotations
 
 import collections
 import math
-import time
 from typing import Any
 
 from flowgraph import Input, Node, Output, Param
 
-from . import link as _link
 from . import protocol as sp
+from . import sharing
+from .backends import DEVICE_DOC
+from .errors import LinkError
+from .link import await_handshake
 
 __all__ = ["SerialOut"]
 
-
 def _link_options(params: dict[str, Any]) -> dict[str, Any]:
-    opts: dict[str, Any] = {}
-    if "ack_timeout" in params:
-        opts["ack_timeout"] = float(params["ack_timeout"])
-    return opts
+    """The link options this node asks for (see :mod:`.sharing`): only those it has params for."""
+    return {"ack_timeout": float(params["ack_timeout"])} if "ack_timeout" in params else {}
 
 
 class SerialOut(Node):
@@ -43,7 +46,7 @@ class SerialOut(Node):
     """
 
     type_name = "serial.out"
-    device = Param("mock", type=str, doc="mock, mock:NAME, sim, a port path or a pyserial URL")
+    device = Param("mock", type=str, doc=DEVICE_DOC)
     watchdog_ms = Param(1000, type=int, unit="ms", doc="board watchdog timeout (0: off)")
     ack_timeout = Param(0.25, type=float, unit="s", doc="resend a command not answered within this time")
     connect_timeout = Param(3.0, type=float, unit="s", doc="how long setup waits for the first handshake")
@@ -59,11 +62,11 @@ class SerialOut(Node):
     rate = Output(type=float, unit="Hz", doc="acknowledged commands per second (last second)")
 
     def setup(self) -> None:
-        self.link = _link.acquire(self.params["device"], **_link_options(self.params))
+        self.link = sharing.acquire(self.params["device"], owner=self.id, **_link_options(self.params))
         self._stopped = False
         self._acks: collections.deque[tuple[float, int]] = collections.deque()
-        _link.await_handshake(self.link, float(self.params["connect_timeout"]))
-        if self.link.watchdog_ms != self.params["watchdog_ms"]:
+        await_handshake(self.link, float(self.params["connect_timeout"]))
+        if self.link.snapshot().watchdog_ms != self.params["watchdog_ms"]:
             self.link.set_watchdog(int(self.params["watchdog_ms"]))
 
     def tick(self, dt: float) -> bool:
@@ -71,36 +74,35 @@ class SerialOut(Node):
 
     def compute(self, steps: Any, enable: bool) -> dict[str, Any]:
         link = self.link
-        if link.fatal is not None:
-            raise link.fatal
+        before = link.snapshot()
+        if before.fatal is not None:
+            raise before.fatal
         if steps is not None:
             target = self._target(steps)
             if target is not None and enable:
                 self._stopped = False
-                if target != link.target:
+                if target != before.target:
                     link.set_target(target)
-        if not enable and not self._stopped and link.state == "connected":
+        if not enable and not self._stopped and before.connected:
             try:
                 link.request("S")
                 self._stopped = True
-            except _link.LinkError:
+            except LinkError:
                 pass
-        if link.target_refused:
-            self.warn(f"the board refused the target: {link.target_refused}")
-        c = link.snapshot()
-        lat = link.latency()
-        now = time.monotonic()
-        self._acks.append((now, c["acked"]))
+        if before.target_refused:
+            self.warn(f"the board refused the target: {before.target_refused}")
+        snap = link.snapshot()
+        return {"state": snap.state, "latency": snap.latency.last, "latency_median": snap.latency.median,
+                "counters": snap.as_dict(), "errors": snap.errors, "clamped": snap.clamped,
+                "acked": snap.target_acked, "rate": self._ack_rate(snap.taken_at, snap.counters["acked"])}
+
+    def _ack_rate(self, now: float, acked: int) -> float:
+        """Acknowledged commands per second over about the last second."""
+        self._acks.append((now, acked))
         while len(self._acks) > 2 and now - self._acks[0][0] > 1.0:
             self._acks.popleft()
         t0, a0 = self._acks[0]
-        rate = (c["acked"] - a0) / (now - t0) if now > t0 else 0.0
-        errors = sum(c[k] for k in ("retries", "timeouts", "checksum_errors", "malformed", "failed",
-                                     "board_checksum_errors"))
-        mask = link.clamp_mask
-        return {"state": link.state, "latency": lat["last"], "latency_median": lat["median"], "counters": c,
-                "errors": errors, "clamped": [bool(mask >> k & 1) for k in range(sp.AXES)],
-                "acked": link.target_acked, "rate": rate}
+        return (acked - a0) / (now - t0) if now > t0 else 0.0
 
     def _target(self, steps: Any) -> tuple[int, ...] | None:
         values = steps.tolist() if hasattr(steps, "tolist") else steps
@@ -122,4 +124,4 @@ class SerialOut(Node):
         if link is None:
             return
         self.link = None
-        _link.release(link)
+        sharing.release(link, owner=self.id)

@@ -1,0 +1,141 @@
+"""The mock board's world: the arm's kinematics, the obstacles and the IR ray cast against them.
+
+Design: what the board would sense depends on where the arm is and what is around it, not on
+the board itself; this module answers that question from the axis positions alone, so both the
+pure-Python :class:`~flowgraph_nodes.live.mockboard.MockBoard` and the emulator's sensor feeder
+(``flowgraph_firmware.sim.feeder``) close the loop with the same physics.
+
+- **Tendons** (the same convention as ``graphs/live_track.yaml``): a positive step pays tendon
+  out; ``dL_i = steps_i / (steps_per_rev * microsteps) * 2 pi * winder_radius`` (defaults 200
+  steps/rev, 16 microsteps, 10 mm winder radius).
+- **End effector**: a constant-curvature arm (Webster and Jones 2010; the model of
+  :mod:`flowgraph_nodes.robot.curvature`, extensible) of rest length ``length`` (0.15 m) with three tendons at
+  radius ``tendon_radius`` (0.05 m) and angles 0, 120, 240 deg.  With ``dL`` the tendon length
+  changes and ``m`` their mean, the bend is
+  ``theta d (cos phi, sin phi) = -(2/3) sum_i (dL_i - m) (cos phi_i, sin phi_i)`` (the arm bends
+  toward the shortened tendon) and the arc length is ``length + m``.  The tip lies at
+  ``(r (1 - cos theta) cos phi, r (1 - cos theta) sin phi, r sin theta)`` with ``r = s / theta``;
+  the sensor looks along the tip tangent ``(sin theta cos phi, sin theta sin phi, cos theta)``.
+- **IR ray**: from the tip along the tangent against the obstacle meshes (trimesh's ray query
+  when it works here, else a vectorised Moller-Trumbore in numpy).  Default obstacle: a 1 m
+  square plate 0.45 m above the base.  An obstacle may carry a temperature (a warm target).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Optional, Sequence
+
+import numpy as np
+
+from ..robot.curvature import arc_frame, arc_position, fit_tendons
+
+__all__ = ["Kinematics", "Obstacle", "raycast", "nearest_obstacle", "default_obstacles", "load_obstacle"]
+
+#: an obstacle: a mesh (``trimesh.Trimesh``) and its temperature in degC (None: ambient)
+Obstacle = tuple[Any, Optional[float]]
+
+
+@dataclass
+class Kinematics:
+    """Steps -> tendon length changes -> constant-curvature tip pose (see the module docstring).
+
+    The arc is :mod:`flowgraph_nodes.robot.curvature`'s model of an extensible segment: the tendons' common-mode
+    change lengthens the arc.
+    """
+
+    length: float = 0.15
+    tendon_radius: float = 0.05
+    winder_radius: float = 0.01
+    steps_per_rev: int = 200
+    microsteps: int = 16
+    angles: tuple[float, ...] = (0.0, 2 * math.pi / 3, 4 * math.pi / 3)
+
+    def tendon_dL(self, steps: Sequence[float]) -> np.ndarray:
+        return np.asarray(steps, float) / (self.steps_per_rev * self.microsteps) * 2 * math.pi * self.winder_radius
+
+    def tip(self, steps: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+        """Tip position and unit direction (base frame, metres) for axis positions in steps.
+
+        >>> p, d = Kinematics().tip([0, 0, 0])
+        >>> p.round(3).tolist(), d.tolist()
+        ([0.0, 0.0, 0.15], [0.0, 0.0, 1.0])
+        """
+        dL = self.tendon_dL(steps)
+        # the bend from the tendons' fit; their common mode stretches the arc (never below 1 um)
+        theta, phi, extension, _ = fit_tendons(dL, self.tendon_radius, self.angles)
+        arc = max(self.length + float(extension), 1e-6)
+        return arc_position(theta, phi, arc), arc_frame(theta, phi)[:, 2]
+
+
+def _moller_trumbore(tris: np.ndarray, origin: np.ndarray, direction: np.ndarray) -> float:
+    """Distance along a ray to the nearest triangle (inf if none); tris is (n, 3, 3)."""
+    v0, v1, v2 = tris[:, 0], tris[:, 1], tris[:, 2]
+    e1, e2 = v1 - v0, v2 - v0
+    p = np.cross(direction, e2)
+    det = np.einsum("ij,ij->i", e1, p)
+    ok = np.abs(det) > 1e-12
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    t = origin - v0
+    u = np.einsum("ij,ij->i", t, p) * inv
+    q = np.cross(t, e1)
+    v = (q @ direction) * inv
+    dist = np.einsum("ij,ij->i", e2, q) * inv
+    hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (dist > 1e-9)
+    return float(dist[hit].min()) if hit.any() else math.inf
+
+
+_TRIMESH_RAY_WORKS: bool | None = None
+
+
+def raycast(mesh: Any, origin: Sequence[float], direction: Sequence[float]) -> float:
+    """Distance from ``origin`` along unit ``direction`` to ``mesh`` (a trimesh.Trimesh); inf if missed.
+
+    Uses ``mesh.ray.intersects_location`` when trimesh's ray module works on this machine (it
+    needs rtree for its triangle tree), else the same query in numpy (Moller-Trumbore).
+
+    >>> import trimesh
+    >>> raycast(trimesh.creation.box((1, 1, 0.1)), [0, 0, -1], [0, 0, 1])
+    0.95
+    """
+    global _TRIMESH_RAY_WORKS
+    o = np.asarray(origin, float)
+    d = np.asarray(direction, float)
+    if _TRIMESH_RAY_WORKS is not False:
+        try:
+            locs, _, _ = mesh.ray.intersects_location([o], [d])
+            _TRIMESH_RAY_WORKS = True
+            if len(locs) == 0:
+                return math.inf
+            return round(float(np.min((np.asarray(locs) - o) @ d)), 12)
+        except ImportError:          # rtree / embree missing: fall back once, for good
+            _TRIMESH_RAY_WORKS = False
+    return round(_moller_trumbore(np.asarray(mesh.triangles, float), o, d), 12)
+
+
+def nearest_obstacle(kin: Kinematics, obstacles: Sequence[Obstacle],
+                     steps: Sequence[float]) -> tuple[float, float | None]:
+    """Distance along the IR ray from the tip pose to the nearest obstacle (inf if none), and its temperature."""
+    origin, direction = kin.tip(steps)
+    best, temp = math.inf, None
+    for mesh, t in obstacles:
+        d = raycast(mesh, origin, direction)
+        if d < best:
+            best, temp = d, t
+    return best, temp
+
+
+def default_obstacles() -> list[Obstacle]:
+    """A 1 m square plate, 20 mm thick, its underside 0.45 m above the base (no temperature)."""
+    import trimesh
+    plate = trimesh.creation.box((1.0, 1.0, 0.02))
+    plate.apply_translation([0, 0, 0.46])
+    return [(plate, None)]
+
+
+def load_obstacle(spec: str) -> Obstacle:
+    """``MESH`` or ``MESH@TEMP`` (a mesh file trimesh can read; TEMP in degC makes it a warm target)."""
+    import trimesh
+    path, _, temp = spec.partition("@")
+    mesh = trimesh.load(path, force="mesh")
+    return mesh, (float(temp) if temp else None)
