@@ -4,16 +4,22 @@ Run:  python bench/solver.py            (about a minute; --quick for a shorter r
 
 BLAS is pinned to one thread and the compiled kernels are warmed up before
 anything is timed.  Every figure is measured in the same run as its baselines,
-each the best of several repeats (the least disturbed by other load):
+each the best of the same number of repeats for every contender (the least
+disturbed by other load):
 
 * **baseline A**, a straightforward per-goal pure-Python Kangaroo 2 loop written
-  here (goal objects with a calculate method, plain floats): per-iteration time
-  and goal evaluations per second; its time to equilibrium is *estimated* as
-  its per-iteration time times the iterations the compiled Kangaroo loop needs
-  (running it would take minutes to hours);
+  here (goal objects with a calculate method, plain floats): time per iteration
+  (the same iterations as ours) and goal evaluations per second;
 * **baseline B**, a plain sparse Newton written here with numpy assembly and
   ``scipy.sparse.linalg.spsolve``, on the same energy, with backtracking and a
-  diagonal shift when the Hessian is indefinite.
+  Levenberg shift when the Hessian is indefinite.  It must converge to the same
+  force tolerance as ours (relative residual 1e-9), else the bench says so;
+* **baseline C**, each goal family's numpy reference (Kangaroo's Calculate,
+  ``Goal.moves``) against its compiled kernel, goal evaluations per second.
+
+Kangaroo's own stopping rule (mean squared velocity below 1e-15) stops before
+equilibrium on stiff structures; the bench reports how far from it, and times
+the compiled Kangaroo loop to the same force tolerance as Newton, within a cap.
 
 Problems (built here):
 
@@ -29,7 +35,9 @@ Problems (built here):
 
 Figures and targets: column static equilibrium <= 10 ms (30 stages) and
 <= 150 ms (300 stages); Kangaroo <= 3 us per iteration for <= 100 particles
-and >= 100 million goal evaluations per second on the net; the net to static
+and >= 100 million goal evaluations per second on the net, counting the cables
+alone (the loads' constant forces are summed once and the exact supports are
+pinned coordinates: neither is evaluated per iteration); the net to static
 equilibrium <= 0.5 s.  Positions are checked against baseline B's (an
 independent implementation), not only residuals.
 """
@@ -52,7 +60,11 @@ import scipy.sparse.linalg as spla  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from flowgraph_nodes.solver.relax import Anchor, Load, Members, Relaxation  # noqa: E402
+from flowgraph_nodes.solver import Anchor, Angle, Load, Members, Plane, Relaxation, Tendon  # noqa: E402
+from flowgraph_nodes.solver.goal import NO_FABS, NO_ROWS, VARYING  # noqa: E402
+from flowgraph_nodes.solver.goals.pressure import Pressure  # noqa: E402
+
+RTOL = 1e-9          # the force tolerance every static contender converges to (relative to the force scale)
 
 
 # ---------------------------------------------------------------------------------------- problems
@@ -69,13 +81,10 @@ class Problem:
             self.goals.append(Load(self.load_idx, self.load_f))
 
     @property
-    def goal_count(self) -> int:
-        """Goals Kangaroo evaluates per iteration: members, loads and anchors.
-
-        (The compiled loop adds the loads' constant forces and applies the
-        exact anchors as pinned coordinates every iteration, without a call.)
-        """
-        return len(self.pairs) + len(self.load_idx) + len(self.fixed)
+    def evaluated_goals(self) -> int:
+        """Goals evaluated per Kangaroo iteration: the members.  (Loads add a constant force, summed
+        once per run; exact anchors are pinned coordinates: neither is evaluated per iteration.)"""
+        return len(self.pairs)
 
 
 def column(stages: int) -> Problem:
@@ -201,8 +210,12 @@ class PyKangaroo:
 
 
 # ------------------------------------------------------------------- baseline B: scipy sparse Newton
-def scipy_newton(p: Problem, x0: np.ndarray, rtol: float = 1e-9, max_iter: int = 200):
-    """Newton on the energy: numpy-vectorised gradient and Hessian (COO -> CSR), spsolve, backtracking."""
+def scipy_newton(p: Problem, x0: np.ndarray, rtol: float = RTOL, max_iter: int = 1000):
+    """Newton on the energy: numpy-vectorised gradient and Hessian (COO -> CSR), spsolve, backtracking.
+
+    Returns (positions, iterations, converged): converged when the force residual at the free
+    coordinates is below rtol times the largest force sum at a coordinate (ours' criterion).
+    """
     x = x0.copy()
     n = len(x)
     fixed = np.zeros(3 * n, bool)
@@ -251,7 +264,7 @@ def scipy_newton(p: Problem, x0: np.ndarray, rtol: float = 1e-9, max_iter: int =
         g, H, fabs = grad_hess(x)
         gf = g[free]
         if np.abs(gf).max() <= rtol * fabs[free].max():
-            return x, it                      # the same force criterion as ours
+            return x, it, True                # the same force criterion as ours
         Hf = H[free][:, free].tocsc()
         scale = np.abs(Hf.diagonal()).max()
         # a Levenberg shift (remembered across iterations, as ours) when the direction does not
@@ -273,7 +286,7 @@ def scipy_newton(p: Problem, x0: np.ndarray, rtol: float = 1e-9, max_iter: int =
             t *= 0.5
         E = E1
         mu = mu / 10 if mu > 1e-9 * scale else 0.0
-    return x, max_iter
+    return x, max_iter, False
 
 
 # ---------------------------------------------------------------------------------------- running
@@ -287,18 +300,35 @@ def best_of(fn, repeats: int) -> tuple[float, object]:
 
 
 def ours_static(p: Problem, x0: np.ndarray):
-    r = Relaxation(x0, p.goals, mode="static")
+    r = Relaxation(x0, p.goals, mode="static", rtol=RTOL)
     res = r.run()
     assert res.converged, (res.iterations, res.residual)
     return res
 
 
-def py_iteration_time(p: Problem, x0: np.ndarray, iterations: int) -> float:
-    k = PyKangaroo(p, x0)
+def relative_residual(r: Relaxation) -> float:
+    _, _, f, _, fabs = r._evaluate(r.x, want_abs=True)
+    free = ~r.system.pinned
+    return float(np.abs(f[free]).max() / max(fabs[free].max(), 1e-300))
+
+
+def kangaroo_to_equilibrium(p: Problem, x0: np.ndarray, cap_iterations: int, cap_seconds: float):
+    """The compiled Kangaroo loop until the force residual meets RTOL (checked every 1000 iterations), or a cap."""
+    r = Relaxation(x0, p.goals, mode="kangaroo", threshold=0.0)
     t0 = time.perf_counter()
-    for _ in range(iterations):
-        k.step()
-    return (time.perf_counter() - t0) / iterations
+    while r.iterations < cap_iterations and time.perf_counter() - t0 < cap_seconds:
+        r.run(max_iterations=1000)
+        if relative_residual(r) <= RTOL:
+            return time.perf_counter() - t0, r, True
+    return time.perf_counter() - t0, r, False
+
+
+def py_iteration_time(p: Problem, x0: np.ndarray, iterations: int, repeats: int) -> float:
+    def run():
+        k = PyKangaroo(p, x0)
+        for _ in range(iterations):
+            k.step()
+    return best_of(run, repeats)[0] / iterations
 
 
 ROWS: list[tuple[str, str, str, bool, str]] = []
@@ -313,46 +343,45 @@ def ms(t: float) -> str:
     return f"{t * 1e3:.2f} ms" if t < 10 else f"{t:.0f} s"
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--quick", action="store_true", help="fewer repeats")
-    args = ap.parse_args(argv)
-    R = 3 if args.quick else 7
+def newton_baseline(p: Problem, x0: np.ndarray, R: int, res) -> str:
+    t_sci, (x_sci, it_sci, ok) = best_of(lambda: scipy_newton(p, x0), R)
+    err = float(np.abs(res.points - x_sci).max())
+    verdict = "converged" if ok else f"NOT converged in {it_sci} iterations: the ratio compares with an unfinished run"
+    return (f"B scipy Newton: {ms(t_sci)} ({it_sci} iterations, {verdict}; x{t_sci / best_of.last:.1f} ours), "
+            f"positions agree to {err:.1e} m")
 
-    # warm up every compiled kernel (numba) and scipy before timing anything
-    w = column(2)
-    ours_static(w, perturbed(w, w.x))
-    Relaxation(w.x, w.goals, mode="kangaroo").run(max_iterations=100)
-    print("(kernels warmed up; BLAS threads pinned to 1)\n", flush=True)
 
-    # -- 1, 2: the column to static equilibrium --------------------------------------------
+def column_rows(R: int, quick: bool) -> None:
     for stages, target in ((30, 0.010), (300, 0.150)):
         p = column(stages)
         eq = ours_static(p, p.x).points                       # its equilibrium, found once
         x0 = perturbed(p, eq)
         t_ours, res = best_of(lambda: ours_static(p, x0), R)
-        t_sci, (x_sci, it_sci) = best_of(lambda: scipy_newton(p, x0), max(1, R // 3))
-        err = float(np.abs(res.points - x_sci).max())
-        kr = Relaxation(x0, p.goals, mode="kangaroo")
-        t0 = time.perf_counter()
-        kres = kr.run(max_iterations=2_000_000)
-        t_k2 = time.perf_counter() - t0
-        t_py = py_iteration_time(p, x0, 20 if stages == 30 else 3)
-        t_py_est = t_py * kres.iterations
+        best_of.last = t_ours
+        b = newton_baseline(p, x0, R, res)
+        k2 = Relaxation(x0, p.goals, mode="kangaroo").run(max_iterations=2_000_000)   # its own stopping rule
+        t_eq, kr, reached = kangaroo_to_equilibrium(p, x0, 2_000_000, 5.0 if quick else 15.0)
+        t_py = py_iteration_time(p, x0, 20 if stages == 30 else 3, R)
+        t_k = t_eq / max(kr.iterations, 1)
         H, _ = Relaxation(res.points, p.goals, mode="static").stiffness()
         ev = np.linalg.eigvalsh(H.toarray()) if H.shape[0] <= 3000 else None
         cond = f", condition number {ev[-1] / ev[0]:.1e}" if ev is not None else ""
+        eq_text = (f"reaches it in {ms(t_eq)} ({kr.iterations} iterations)" if reached else
+                   f"after {kr.iterations} iterations ({ms(t_eq)}) still {np.abs(kr.x - res.points).max():.1e} m "
+                   f"from equilibrium (relative residual {relative_residual(kr):.1e}): Kangaroo's averaging crawls "
+                   f"on struts 1000x stiffer than cables, which is what the static mode is for")
         row(f"[{stages}-stage column] static equilibrium from a perturbed start ({len(p.x)} particles, "
             f"{len(p.pairs)} members{cond})",
             f"{ms(t_ours)} ({res.iterations} Newton iterations, residual {res.residual:.1e} N)",
             f"<= {target * 1e3:.0f} ms", t_ours <= target,
-            f"B scipy Newton: {ms(t_sci)} ({it_sci} iterations; x{t_sci / t_ours:.1f} ours), positions agree to {err:.1e} m\n"
-            f"    compiled Kangaroo (ours, K2 stopping rule): {ms(t_k2)}, {kres.iterations} iterations, "
-            f"stops {np.abs(kres.points - res.points).max():.1e} m from equilibrium (residual {kres.residual:.1e} N)\n"
-            f"    A pure-Python Kangaroo: {t_py * 1e3:.2f} ms/iteration, estimated {ms(t_py_est)} for those "
-            f"{kres.iterations} iterations (x{t_py_est / t_ours:.0f} ours)")
+            f"{b}\n"
+            f"    compiled Kangaroo with Kangaroo's stopping rule: stops after {k2.iterations} iterations, "
+            f"{np.abs(k2.points - res.points).max():.1e} m from equilibrium\n"
+            f"    compiled Kangaroo to the same force tolerance: {eq_text}\n"
+            f"    A pure-Python Kangaroo: {t_py * 1e3:.2f} ms/iteration (x{t_py / t_k:.0f} the compiled loop)")
 
-    # -- 3: Kangaroo per iteration, <= 100 particles -------------------------------------------
+
+def kangaroo_iteration_row(R: int) -> None:
     p = column(30)
     kr = Relaxation(p.x, p.goals, mode="kangaroo", threshold=0.0)
     iters = 20_000
@@ -363,12 +392,13 @@ def main(argv: list[str] | None = None) -> int:
 
     t_k, _ = best_of(k2_run, R)
     per = t_k / iters
-    t_py = py_iteration_time(p, p.x, 50)
-    row(f"[Kangaroo] time per iteration, {len(p.x)} particles, {p.goal_count} goals (30-stage column)",
+    t_py = py_iteration_time(p, p.x, 50, R)
+    row(f"[Kangaroo] time per iteration, {len(p.x)} particles, {p.evaluated_goals} members (30-stage column)",
         f"{per * 1e6:.2f} us/iteration", "<= 3 us", per <= 3e-6,
         f"A pure-Python Kangaroo: {t_py * 1e6:.0f} us/iteration (x{t_py / per:.0f} ours)")
 
-    # -- 4: goal evaluations per second on the 100 x 100 net ---------------------------------
+
+def net_rows(R: int, quick: bool) -> None:
     p = net(100)
     kr = Relaxation(p.x, p.goals, mode="kangaroo", threshold=0.0)
     iters = 300
@@ -377,34 +407,96 @@ def main(argv: list[str] | None = None) -> int:
         kr.reset(p.x)
         kr.run(max_iterations=iters)
 
-    t_k, _ = best_of(k2_net, max(2, R // 2))
-    rate = p.goal_count * iters / t_k
-    t_py = py_iteration_time(p, p.x, 2)
-    rate_py = p.goal_count / t_py
-    row(f"[Kangaroo] goal evaluations per second, 100 x 100 net ({len(p.x)} particles, {p.goal_count} goals: "
-        f"{len(p.pairs)} cables, {len(p.load_idx)} loads, {len(p.fixed)} anchors)",
-        f"{rate / 1e6:.0f} million/s ({t_k / iters * 1e3:.3f} ms/iteration; counting the cables alone "
-        f"{len(p.pairs) * iters / t_k / 1e6:.0f} million/s)", ">= 100 million/s", rate >= 1e8,
+    t_k, _ = best_of(k2_net, R)
+    rate = p.evaluated_goals * iters / t_k
+    t_py = py_iteration_time(p, p.x, 1, R)
+    rate_py = p.evaluated_goals / t_py
+    row(f"[Kangaroo] cable evaluations per second, 100 x 100 net ({len(p.x)} particles, {len(p.pairs)} cables; "
+        f"its {len(p.load_idx)} loads are summed once and its {len(p.fixed)} exact anchors are pinned)",
+        f"{rate / 1e6:.0f} million/s ({t_k / iters * 1e3:.3f} ms/iteration)", ">= 100 million/s", rate >= 1e8,
         f"A pure-Python Kangaroo: {rate_py / 1e6:.2f} million/s (x{rate / rate_py:.0f} ours)")
-
-    # -- 5: the net to static equilibrium ---------------------------------------------------------
-    t_ours, res = best_of(lambda: ours_static(p, p.x), max(2, R // 2))
-    t_sci, (x_sci, it_sci) = best_of(lambda: scipy_newton(p, p.x), 1)
-    err = float(np.abs(res.points - x_sci).max())
-    kr = Relaxation(p.x, p.goals, mode="kangaroo")
-    t0 = time.perf_counter()
-    kres = kr.run(max_iterations=1_000_000)
-    t_k2 = time.perf_counter() - t0
+    t_ours, res = best_of(lambda: ours_static(p, p.x), R)
+    best_of.last = t_ours
+    b = newton_baseline(p, p.x, R, res)
+    t_eq, kr, reached = kangaroo_to_equilibrium(p, p.x, 1_000_000, 10.0 if quick else 30.0)
+    for _ in range(R - 1 if reached else 0):             # timed like every contender: best of R
+        t_eq = min(t_eq, kangaroo_to_equilibrium(p, p.x, 1_000_000, 30.0)[0])
+    k2 = Relaxation(p.x, p.goals, mode="kangaroo").run(max_iterations=1_000_000)
+    eq_text = (f"reaches it in {ms(t_eq)} ({kr.iterations} iterations)" if reached else
+               f"not within {kr.iterations} iterations ({ms(t_eq)}; relative residual {relative_residual(kr):.1e})")
     row("[100 x 100 net] prestressed, under load, to static equilibrium (sag "
         f"{-res.points[:, 2].min():.2f} m)",
         f"{ms(t_ours)} ({res.iterations} Newton iterations, residual {res.residual:.1e} N)", "<= 500 ms",
         t_ours <= 0.5,
-        f"B scipy Newton: {ms(t_sci)} ({it_sci} iterations; x{t_sci / t_ours:.1f} ours), positions agree to {err:.1e} m\n"
-        f"    compiled Kangaroo (ours, K2 stopping rule): {ms(t_k2)}, {kres.iterations} iterations, "
-        f"{np.abs(kres.points - res.points).max():.1e} m from equilibrium\n"
-        f"    A pure-Python Kangaroo: estimated {ms(t_py * kres.iterations)} for those iterations "
-        f"(x{t_py * kres.iterations / t_ours:.0f} ours)")
+        f"{b}\n"
+        f"    compiled Kangaroo with Kangaroo's stopping rule: {k2.iterations} iterations, "
+        f"{np.abs(k2.points - res.points).max():.1e} m from equilibrium\n"
+        f"    compiled Kangaroo to the same force tolerance: {eq_text}")
 
+
+def family_cases(rng: np.random.Generator, n: int = 20_000, k: int = 100_000) -> list[tuple[str, object, np.ndarray]]:
+    """One batch of k goals of every compiled family on n random particles (all of them active)."""
+    x = rng.normal(size=(n, 3))
+    pairs = rng.integers(0, n, size=(k, 2))
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    L = np.linalg.norm(x[pairs[:, 1]] - x[pairs[:, 0]], axis=1)
+    tri = np.stack([np.arange(k) % n, (np.arange(k) + 1) % n, (np.arange(k) + 2) % n], 1)
+    quads = np.stack([rng.permutation(n)[:4] for _ in range(2000)])
+    quads = np.tile(quads, (k // 2000, 1))
+    paths = np.stack([(np.arange(k // 5) * 7 + j) % n for j in range(5)], 1)
+    return [
+        ("members (taut cables)", Members.cable(pairs, rest=0.9 * L, stiffness=1.0), x),
+        ("anchors (soft)", Anchor(rng.integers(0, n, k), rng.normal(size=(k, 3)), strength=10.0), x),
+        ("planes (two-sided)", Plane(rng.integers(0, n, k), (0, 0, 0), (0.1, 0.2, 1.0), strength=2.0), x),
+        ("angles", Angle(quads, rest=1.0, stiffness=1.0), x),
+        ("tendons (5-point paths)", Tendon(paths, rest=0.1, EA=10.0), x),
+        ("pressure (triangles)", Pressure(tri, pressure=1.0), x),
+    ]
+
+
+def family_rows(R: int) -> None:
+    """Goal evaluations per second of every family's kernel (Kangaroo's per-iteration evaluation) vs its numpy reference."""
+    rng = np.random.default_rng(3)
+    lines = []
+    slowest = math.inf
+    for name, goal, x in family_cases(rng):
+        fam = type(goal)
+        pack = fam.pack([goal], x)
+        f, w = np.zeros_like(x), np.zeros(len(x))
+        fam.kernel.compiled(x, pack.index, pack.params, VARYING, f, w, NO_FABS, NO_ROWS)
+
+        def kernel():
+            for _ in range(10):
+                fam.kernel.compiled(x, pack.index, pack.params, VARYING, f, w, NO_FABS, NO_ROWS)
+
+        t_k, _ = best_of(kernel, R)
+        t_np, _ = best_of(lambda: goal.moves(x), R)
+        rate, rate_np = 10 * len(goal) / t_k, len(goal) / t_np
+        slowest = min(slowest, rate)
+        lines.append(f"{name:26s} {rate / 1e6:7.0f} million/s   C numpy reference {rate_np / 1e6:6.2f} million/s "
+                     f"(x{rate / rate_np:.0f})")
+    row("[goal families] evaluations per second of each family's kernel (100,000 goals on 20,000 random particles)",
+        f"slowest family {slowest / 1e6:.0f} million/s", "(for reference)", True, "\n    ".join(lines))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="fewer repeats and shorter Kangaroo caps")
+    args = ap.parse_args(argv)
+    R = 3 if args.quick else 5           # repeats, the same for every contender
+
+    # warm up every compiled kernel (numba) and scipy before timing anything
+    w = column(2)
+    ours_static(w, perturbed(w, w.x))
+    Relaxation(w.x, w.goals, mode="kangaroo").run(max_iterations=100)
+    for _, goal, x in family_cases(np.random.default_rng(0), n=50, k=100):
+        goal.forces(x)
+    print(f"(kernels warmed up; BLAS threads pinned to 1; best of {R} for every contender)\n", flush=True)
+
+    column_rows(R, args.quick)
+    kangaroo_iteration_row(R)
+    net_rows(R, args.quick)
+    family_rows(R)
     passed = sum(r[3] for r in ROWS)
     print(f"\n{passed} of {len(ROWS)} figures within target")
     return 0

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import flowgraph
-from flowgraph_nodes.solver.relax import Anchor, Angle, Collide, Load, Members, Plane, Relaxation, Tendon, flatten_goals, pack
+from flowgraph_nodes.solver import Anchor, Angle, Collide, Load, Members, Plane, Relaxation, Tendon, flatten_goals, pack
 from flowgraph_nodes.structure.model import Structure
 
 RNG = np.random.default_rng(7)
@@ -316,7 +316,7 @@ def test_from_structure_needs_EA():
 
 
 def test_tendon_node_chains_the_structures_tendons_and_applies_dL():
-    from flowgraph_nodes.solver.goal_nodes import tendon
+    from flowgraph_nodes.solver.goals.tendon import tendon
 
     s = Structure(positions=[[0, 0, 0], [0, 0, 1], [0, 0.5, 2], [1, 0, 0], [1, 0, 1]],
                   members=[[1, 2], [0, 1], [3, 4]], kinds=["tendon", "tendon", "tendon"], names=list("pqrst"),

@@ -10,7 +10,7 @@ import pytest
 from scipy import optimize
 
 import flowgraph
-from flowgraph_nodes.solver.relax import Anchor, DivergenceError, Load, Members, Relaxation, Tendon, relax
+from flowgraph_nodes.solver import Anchor, DivergenceError, Load, Members, Relaxation, Tendon, relax
 from flowgraph_nodes.structure.model import Structure
 
 MODES = ("static", "kangaroo")
@@ -590,7 +590,8 @@ def test_zero_length_member_does_not_produce_nan(mode):
 def test_spine_bends_towards_the_shortened_tendon():
     """The paper's n = 3 spine: shortening one tendon tilts the top plate towards it, the other two slacken."""
     from flowgraph_nodes.structure.formfinding import adaptive_force_density
-    from flowgraph_nodes.solver.goal_nodes import from_structure, tendon
+    from flowgraph_nodes.solver.goal_nodes import from_structure
+    from flowgraph_nodes.solver.goals.tendon import tendon
     from flowgraph_nodes.structure.tensegrity import spine
 
     s = adaptive_force_density(spine(3, 3), prestress=1.0).structure

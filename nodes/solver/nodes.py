@@ -9,7 +9,7 @@ where the previous one stopped, so with a small budget a live graph animates
 the way Kangaroo's bouncy solver does, and with none it solves fully every
 tick.  While it has not converged the node expires itself every tick.
 
-Two modes on the same goals (see :mod:`flowgraph_nodes.solver.relax` for the algorithms):
+Two modes on the same goals (see :mod:`flowgraph_nodes.solver.kangaroo` and :mod:`flowgraph_nodes.solver.newton`):
 
 * ``kangaroo``: Kangaroo 2's momentum step with its defaults (damping 0.9,
   kinetic-energy threshold 1e-15), compiled with numba;
@@ -34,7 +34,9 @@ import numpy as np
 
 from flowgraph.node import Input, Node, Output, Param
 
-from .relax import DivergenceError, Goal, Relaxation, RelaxResult, flatten_goals
+from .errors import DivergenceError
+from .goal import Goal, flatten_goals
+from .relax import Relaxation, RelaxResult
 from ..structure.model import Structure
 
 __all__ = ["Relax"]

@@ -1,0 +1,358 @@
+"""Tendons: tension-only cables along polylines that slide freely through their eyelets (the actuators).
+
+A tendon is a path of particles (its anchor, the eyelets it runs through, its end).  Its length
+is the polyline's, ``L = sum |x_(s+1) - x_s|``, and it pulls with ``T = dE/dL = k (L - L0)`` when
+longer than its rest length L0 (``k = EA / L0``), else nothing: energy ``1/2 k (L - L0)^2`` when
+taut.  The force on particle p is ``-T dL/dp``: along the segment at the ends, the bisector pull
+of a frictionless sheave at an eyelet.  A two-point tendon is exactly a cable.  Kangaroo move:
+``-(L - L0) g / |g|^2`` with g = dL/dx, weight ``k |g|^2`` (= 2k for two points).  Hessian:
+``k g g^T + T d2L/dx2``, where each segment adds ``(I - u u^T) / l`` (taut side at L = L0
+exactly).  A zero-length segment has no direction and adds nothing to the gradient.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, Sequence
+
+import numpy as np
+
+from flowgraph.node import Input, Output, node
+
+from ...structure.model import Structure
+from .. import ports
+from ..goal import CONSTANT, FULL, HESSIAN_SIGNATURE, Goal, GoalMoves, Kernel, freeze, index_array, kernel_helper, per_goal
+
+__all__ = ["Tendon"]
+
+
+@kernel_helper(inline="always")
+def path_size(I, t):  # noqa: ANN001
+    """How many particles tendon t's (padded) path has."""
+    n = I.shape[1]
+    while n > 0 and I[t, n - 1] < 0:
+        n -= 1
+    return n
+
+
+@kernel_helper(inline="always")
+def path_length(x, I, t, m):  # noqa: ANN001
+    L = 0.0
+    for s in range(m - 1):
+        p = I[t, s]
+        r = I[t, s + 1]
+        L += math.sqrt((x[r, 0] - x[p, 0]) ** 2 + (x[r, 1] - x[p, 1]) ** 2 + (x[r, 2] - x[p, 2]) ** 2)
+    return L
+
+
+def _kernel(x, I, P, mode, f, w, fabs, rows):  # noqa: ANN001 - numba kernel, see goal.KERNEL_SIGNATURE
+    want_abs = fabs.shape[0] > 0
+    want_rows = rows.shape[0] > 0
+    energy = 0.0
+    if mode == CONSTANT:
+        return energy, energy             # the weights k |g|^2 depend on the positions
+    for t in range(I.shape[0]):
+        m = path_size(I, t)
+        L = path_length(x, I, t, m)
+        rest, k = P[t, 0], P[t, 1]
+        e = L - rest
+        T = k * e if e > 0.0 else 0.0
+        if want_rows:
+            rows[t, 0] = L
+            rows[t, 1] = T
+            rows[t, 2] = e / rest
+            rows[t, 3] = e if e > 0.0 else 0.0
+        if mode == FULL and e > 0.0:
+            energy += 0.5 * k * e * e
+        # gradient of the length: g_p = u_(p-1) - u_p; |g|^2 sets the Kangaroo weight
+        gg = 0.0
+        for s in range(m):
+            p = I[t, s]
+            gx = gy = gz = 0.0
+            if s > 0:
+                o = I[t, s - 1]
+                dx, dy, dz = x[p, 0] - x[o, 0], x[p, 1] - x[o, 1], x[p, 2] - x[o, 2]
+                l = math.sqrt(dx * dx + dy * dy + dz * dz)
+                if l > 0.0:
+                    gx += dx / l
+                    gy += dy / l
+                    gz += dz / l
+            if s < m - 1:
+                o = I[t, s + 1]
+                dx, dy, dz = x[o, 0] - x[p, 0], x[o, 1] - x[p, 1], x[o, 2] - x[p, 2]
+                l = math.sqrt(dx * dx + dy * dy + dz * dz)
+                if l > 0.0:
+                    gx -= dx / l
+                    gy -= dy / l
+                    gz -= dz / l
+            gg += gx * gx + gy * gy + gz * gz
+            if T != 0.0:
+                f[p, 0] -= T * gx
+                f[p, 1] -= T * gy
+                f[p, 2] -= T * gz
+                if want_abs:
+                    fabs[p, 0] += abs(T * gx)
+                    fabs[p, 1] += abs(T * gy)
+                    fabs[p, 2] += abs(T * gz)
+        wt = k * gg
+        for s in range(m):
+            w[I[t, s]] += wt
+    return energy, energy
+
+
+def _hessian(x, I, P, S, B):  # noqa: ANN001 - numba kernel, see goal.HESSIAN_SIGNATURE
+    A = I.shape[1]
+    H = np.empty((3, 3))
+    for t in range(I.shape[0]):
+        m = path_size(I, t)
+        L = path_length(x, I, t, m)
+        k = P[t, 1]
+        e = L - P[t, 0]
+        if e < 0.0:
+            continue                      # slack; exactly at rest length the taut side counts
+        T = k * e
+        g = np.zeros((m, 3))
+        for s in range(m - 1):
+            p = I[t, s]
+            r = I[t, s + 1]
+            dx, dy, dz = x[r, 0] - x[p, 0], x[r, 1] - x[p, 1], x[r, 2] - x[p, 2]
+            l = math.sqrt(dx * dx + dy * dy + dz * dz)
+            if l == 0.0:
+                continue
+            u = (dx / l, dy / l, dz / l)
+            for d in range(3):
+                g[s, d] -= u[d]
+                g[s + 1, d] += u[d]
+            # T d2L: (I - u u^T) / l on (s, s), (s+1, s+1), minus on (s, s+1)
+            for r_ in range(3):
+                for c in range(3):
+                    H[r_, c] = -T * u[r_] * u[c] / l
+                H[r_, r_] += T / l
+            for (ra, rb, sign) in ((s, s, 1.0), (s + 1, s + 1, 1.0), (s, s + 1, -1.0), (s + 1, s, -1.0)):
+                sl = S[t, ra * A + rb]
+                if sl >= 0:
+                    for r_ in range(3):
+                        for c in range(3):
+                            B[sl, r_, c] += sign * H[r_, c]
+        for ra in range(m):
+            for rb in range(m):
+                sl = S[t, ra * A + rb]
+                if sl < 0:
+                    continue
+                for r_ in range(3):
+                    for c in range(3):
+                        B[sl, r_, c] += k * g[ra, r_] * g[rb, c]
+
+
+class Tendon(Goal):
+    """Tension-only cables along polylines that slide freely through their eyelets (the actuators).
+
+    Each tendon is a path of particles; it pulls with ``T = k (L - L0)`` when longer than its
+    rest length L0 (``k = EA / L0``), else nothing.
+
+    >>> t = Tendon([[0, 1, 2]], rest=[1.5], EA=10.0)
+    >>> L, T = t.state(np.array([[0., 0, 0], [1, 0, 0], [1, 1, 0]]))
+    >>> float(L[0]), round(float(T[0]), 6)
+    (2.0, 3.333333)
+    """
+
+    kernel = Kernel(_kernel, fastmath={"contract", "arcp", "nsz"})
+    hessian = Kernel(_hessian, HESSIAN_SIGNATURE)
+    reports = True
+    arity, width = 2, 2
+    kind = "tendon"
+
+    def __init__(self, paths: Any, rest: Any, EA: Any, *, area: Any = np.nan, labels: Sequence[str] | None = None):
+        if isinstance(paths, np.ndarray) and paths.ndim == 2:
+            paths = list(paths)
+        if len(paths) and np.ndim(paths[0]) == 0:
+            paths = [paths]                                   # one flat path
+        arrs = [index_array(p, "paths") for p in paths]
+        for t, p in enumerate(arrs):
+            if len(p) < 2:
+                raise ValueError(f"input 'paths': tendon {t} needs at least 2 particles, got {len(p)}")
+            if np.any(p[1:] == p[:-1]):
+                raise ValueError(f"input 'paths': tendon {t} visits particle {int(p[np.flatnonzero(p[1:] == p[:-1])[0]])} twice in a row")
+        k = len(arrs)
+        self.ptr = np.concatenate([[0], np.cumsum([len(p) for p in arrs])]).astype(np.int64)
+        self.path = np.concatenate(arrs).astype(np.int64) if arrs else np.zeros(0, np.int64)
+        self.rest = per_goal(rest, "rest_length", k, positive=True)
+        self.EA = per_goal(EA, "EA", k, nonnegative=True)
+        self.stiffness = self.EA / self.rest
+        self.area = per_goal(area, "area", k, allow_nan=True)
+        self.labels = tuple(labels) if labels is not None else None
+        freeze(self.ptr, self.path, self.rest, self.EA, self.stiffness, self.area)
+
+    def __len__(self) -> int:
+        return len(self.rest)
+
+    def paths(self) -> list[np.ndarray]:
+        return [self.path[a:b] for a, b in zip(self.ptr[:-1], self.ptr[1:])]
+
+    def particles(self) -> np.ndarray:
+        return self.path
+
+    def _key(self) -> tuple:
+        return (self.ptr, self.path, self.rest, self.EA, self.area, self.labels)
+
+    def packed_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        sizes = np.diff(self.ptr)
+        width = int(sizes.max()) if len(sizes) else 2
+        index = np.full((len(sizes), width), -1, np.int64)
+        for t, p in enumerate(self.paths()):               # per tendon, once per pack: not a hot path
+            index[t, :len(p)] = p
+        return index, np.column_stack([self.rest, self.stiffness])
+
+    def row_labels(self) -> list[str]:
+        if self.labels is not None:
+            return list(self.labels)
+        return [f"tendon {int(p[0])}-{int(p[-1])}" for p in self.paths()]
+
+    @classmethod
+    def length_scale(cls, pack: Any) -> float:
+        return float(pack.params[:, 0].max()) if len(pack) else 0.0
+
+    @staticmethod
+    def path_lengths(x: np.ndarray, ptr: np.ndarray, path: np.ndarray) -> np.ndarray:
+        """Polyline lengths of flat paths (``path[ptr[t]:ptr[t+1]]``) at positions x."""
+        seg = np.linalg.norm(x[path[1:]] - x[path[:-1]], axis=1)
+        seg[ptr[1:-1] - 1] = 0.0                            # no segment between two tendons
+        c = np.concatenate([[0.0], np.cumsum(seg)])
+        return c[ptr[1:] - 1] - c[ptr[:-1]]
+
+    def state(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Lengths and tensions (N) at positions x (from the kernel)."""
+        rows = self.report_rows(x)
+        return rows[:, 0], rows[:, 1]
+
+    def moves(self, x: np.ndarray) -> GoalMoves:
+        e = self.report_rows(x)[:, 3]
+        idx, mv, wt = [], [], []
+        for t, p in enumerate(self.paths()):              # reference implementation: clarity over speed
+            d = x[p[1:]] - x[p[:-1]]
+            u = d / np.linalg.norm(d, axis=1)[:, None]
+            g = np.zeros((len(p), 3))
+            g[:-1] -= u
+            g[1:] += u
+            gg = float((g ** 2).sum())
+            idx.append(p)
+            mv.append(-e[t] * g / gg)
+            wt.append(np.full(len(p), self.stiffness[t] * gg))
+        return GoalMoves(np.concatenate(idx), np.concatenate(mv), np.concatenate(wt))
+
+
+@node("goals.tendon", outputs={"goal": ports.GOAL_OUTPUT,
+                               "rest_lengths": Output(type=np.ndarray, unit="m", doc="the tendons' rest lengths (after dL)"),
+                               "paths": Output(type=list, doc="particle indices of each tendon")})
+def tendon(structure: Structure | None = Input(None, type=Structure, doc="names and positions (optional)"),
+           points: np.ndarray | None = ports.POINTS_INPUT,
+           paths: Any = Input([], access="list",
+                              doc="tendon paths: lists of node names or indices, start to end through the eyelets; "
+                                  "default: the structure's tendon members, chained"),
+           dL: Any = Input(0.0, access="list", unit="m", doc="length change of each tendon's rest length (negative: shorter)"),
+           rest_length: Any = Input(math.nan, access="list", unit="m",
+                                    doc="absolute rest length per tendon (instead of current length + dL)"),
+           EA: float = Input(math.nan, unit="N", doc="axial stiffness; default: the structure's tendon EA"),
+           prestrain: float = Input(0.0, doc="base rest length = current length / (1 + prestrain)"),
+           area: float = Input(math.nan, unit="m^2", doc="section area, for stresses")) -> dict[str, Any]:
+    """Actuated tendons: tension-only cables whose rest length is driven by dL, sliding through eyelets.
+
+    A tendon runs along a path of particles (from its anchor to its end,
+    through each plate's eyelet); its length is the polyline's, and it pulls
+    with EA / L0 * (L - L0) when taut.  The rest length is the path's length
+    in the input positions (or the sum of the structure's rest lengths along
+    it) divided by 1 + prestrain, plus dL; or ``rest_length`` when given.
+    """
+    x = ports.positions(points, structure)
+    if x is None:
+        raise ValueError("inputs 'points' / 'structure': the tendons need positions to measure their lengths")
+    n = len(x)
+    from_structure = not len(paths)
+    if from_structure:
+        if structure is None:
+            raise ValueError("input 'paths': give the tendon paths, or a 'structure' with tendon members")
+        plist, ea_s, rest_s = _structure_tendons(structure)
+        if not plist:
+            raise ValueError("input 'paths': the structure has no tendon members; give the paths")
+    else:
+        raw = list(paths)
+        if raw and (isinstance(raw[0], (str, int, np.integer)) or np.ndim(raw[0]) == 0):
+            raw = [raw]                                    # a single flat path
+        plist = [ports.indices(p, "paths", structure, n) for p in raw]
+        ea_s = rest_s = None
+    t = len(plist)
+    dl = np.asarray(dL, float).reshape(-1)
+    if dl.size == 1:
+        dl = np.full(t, float(dl[0]))
+    if dl.shape != (t,):
+        raise ValueError(f"input 'dL': expected one value or {t} (one per tendon), got {dl.size}")
+    rl = np.asarray(rest_length, float).reshape(-1)
+    if rl.size == 1:
+        rl = np.full(t, float(rl[0]))
+    if rl.shape != (t,):
+        raise ValueError(f"input 'rest_length': expected one value or {t} (one per tendon), got {rl.size}")
+    if prestrain <= -1:
+        raise ValueError(f"input 'prestrain': must be > -1, got {prestrain}")
+    ptr = np.concatenate([[0], np.cumsum([len(p) for p in plist])]).astype(np.int64)
+    flat = np.concatenate(plist) if plist else np.zeros(0, np.int64)
+    base = Tendon.path_lengths(x, ptr, flat) / (1.0 + prestrain)
+    if rest_s is not None:
+        base = np.where(np.isfinite(rest_s), rest_s, base)
+    rest = np.where(np.isnan(rl), base + dl, rl)
+    if np.any(rest <= 0):
+        bad = int(np.flatnonzero(rest <= 0)[0])
+        raise ValueError(f"input 'dL': tendon {bad} would get a rest length of {rest[bad]:.4g} m (must stay > 0)")
+    ea = np.full(t, EA)
+    if math.isnan(EA):
+        if ea_s is None or np.any(np.isnan(ea_s)):
+            raise ValueError("input 'EA': give the tendons' axial stiffness (the structure has none for them)")
+        ea = ea_s
+    if np.any(ea < 0):
+        raise ValueError("input 'EA': axial stiffness must be >= 0")
+    labels = None
+    if structure is not None:
+        labels = [f"tendon {structure.names[int(p[0])]}-{structure.names[int(p[-1])]}" for p in plist]
+    goal = Tendon(plist, rest, ea, area=area, labels=labels)
+    return {"goal": goal, "rest_lengths": rest, "paths": [p.tolist() for p in plist]}
+
+
+def _structure_tendons(structure: Structure) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
+    """Chain the structure's tendon members into paths (each a simple chain), start at the fixed or lowest end."""
+    mask = structure.mask(kind="tendon")
+    mem = structure.members[mask]
+    ea = structure.EA[mask]
+    rest = structure.rest_lengths[mask]
+    if not len(mem):
+        return [], np.zeros(0), np.zeros(0)
+    adj: dict[int, list[tuple[int, int]]] = {}
+    for k, (a, b) in enumerate(mem.tolist()):
+        adj.setdefault(a, []).append((b, k))
+        adj.setdefault(b, []).append((a, k))
+    if any(len(v) > 2 for v in adj.values()):
+        node = next(structure.names[a] for a, v in adj.items() if len(v) > 2)
+        raise ValueError(f"the structure's tendons branch at node {node}: give the paths explicitly")
+    seen: set[int] = set()
+    paths, eas, rests = [], [], []
+    ends = sorted((a for a, v in adj.items() if len(v) == 1),
+                  key=lambda a: (not structure.fixed[a], structure.positions[a, 2], a))
+    for start in ends:
+        if start in seen:
+            continue
+        path, used, cur, prev_k = [start], [], start, -1
+        seen.add(start)
+        while True:
+            nxt = [(b, k) for b, k in adj[cur] if k != prev_k]
+            if not nxt:
+                break
+            b, k = nxt[0]
+            used.append(k)
+            path.append(b)
+            seen.add(b)
+            cur, prev_k = b, k
+        paths.append(np.array(path, np.int64))
+        eas.append(float(np.mean(ea[used])))
+        r = rest[used]
+        rests.append(float(r.sum()) if np.all(np.isfinite(r)) else math.nan)
+    if len(seen) < len(adj):
+        raise ValueError("the structure's tendons form a closed loop: give the paths explicitly")
+    order = sorted(range(len(paths)), key=lambda i: int(paths[i][0]))
+    return [paths[i] for i in order], np.array([eas[i] for i in order]), np.array([rests[i] for i in order])
