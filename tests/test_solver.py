@@ -610,3 +610,50 @@ def test_spine_bends_towards_the_shortened_tendon():
     toward = s.positions[s.index("A00")] - s.positions[[s.index(p) for p in ("A00", "A10", "A20")]].mean(0)
     assert shift[:2] @ toward[:2] > 0 and np.linalg.norm(shift[:2]) > 1e-4
     assert bent.forces[-3] > 0 and bent.lengths[-3] < rest.lengths[-3]
+
+
+# ------------------------------------------------------------------------ termination
+def _column(stages=4):
+    """A small prestressed column of springs and tension-only cables on a fixed base ring."""
+    n = 3
+    th = np.arange(n) * 2 * np.pi / n
+    x = np.concatenate([np.column_stack([np.cos(th + 0.4 * s), np.sin(th + 0.4 * s), np.full(n, float(s))])
+                        for s in range(stages + 1)])
+    pairs = [(s * n + i, (s + 1) * n + i) for s in range(stages) for i in range(n)]
+    pairs += [((s + 1) * n + i, (s + 1) * n + (i + 1) % n) for s in range(stages) for i in range(n)]
+    pairs += [(s * n + i, (s + 1) * n + (i + 1) % n) for s in range(stages) for i in range(n)]
+    L = np.linalg.norm(x[[b for _, b in pairs]] - x[[a for a, _ in pairs]], axis=1)
+    goals = [Anchor(range(n)), Members.spring(pairs, rest=L * 0.98, stiffness=50.0),
+             Load(range(stages * n, (stages + 1) * n), [0.3, 0.0, -0.5])]
+    return x, goals
+
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("start", ["at", "near", "far"])
+def test_every_run_ends_within_its_budget_at_near_and_far_from_equilibrium(mode, start):
+    """A run returns a result (converged or not) within max_iterations, or raises DivergenceError; never loops."""
+    x, goals = _column()
+    eq = relax(x, goals, mode="static").points
+    rng = np.random.default_rng(4)
+    x0 = {"at": eq, "near": eq + 1e-7 * rng.normal(size=eq.shape), "far": eq + 0.3 * rng.normal(size=eq.shape)}[start]
+    for budget in (1, 5, 50):
+        r = Relaxation(x0, goals, mode=mode, threshold=1e-30)
+        try:
+            res = r.run(max_iterations=budget)
+        except DivergenceError:
+            continue
+        assert res.iterations <= budget
+        if res.converged:
+            np.testing.assert_allclose(res.points, eq, atol=1e-6)
+    if start == "at":
+        res = Relaxation(eq, goals, mode="static").run(max_iterations=3)
+        assert res.converged and res.iterations <= 1
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_a_time_budget_bounds_a_run(mode):
+    x, goals = _column(30)
+    r = Relaxation(x + 0.2, goals, mode=mode, threshold=1e-30)
+    t0 = __import__("time").perf_counter()
+    r.run(max_iterations=10_000_000, time_budget=0.05)
+    assert __import__("time").perf_counter() - t0 < 10.0       # the budget (0.05 s), one iteration, the result: ends
