@@ -1,4 +1,4 @@
-"""The ``Structure`` value (a pin-jointed cable-strut structure) and its file and mesh nodes.
+"""The ``Structure`` value: a pin-jointed cable-strut structure, its validation, networkx and JSON.
 
 A :class:`Structure` is what the topology nodes (``tensegrity.*``) produce and
 what form-finding, the solver and the analysis nodes consume.  It is plain data,
@@ -27,16 +27,18 @@ Fields (N nodes, B members; SI units throughout):
 ``meta``           dict        how the structure was made (generator params)
 =================  ==========  =====================================================
 
+Design: a frozen dataclass whose ``__post_init__`` validates and freezes
+the fields in order, one named step each (geometry, names, labels, per-member
+numbers, fixed nodes, force densities, plates), so a bad structure fails
+where it is made with a message that names the field and the member or node.
+
 Conversions: :meth:`Structure.to_networkx` / :meth:`Structure.from_networkx`
 (node and edge attributes carry everything), :meth:`Structure.to_dict` /
 :meth:`Structure.from_dict` and :meth:`Structure.save_json` /
 :func:`load_json` (a versioned JSON document), and :meth:`Structure.to_mesh`
-/ :meth:`Structure.export_mesh` through trimesh (struts as cylinders, cables
-and tendons as thin tubes, plates as slabs) to STL, OBJ, PLY or GLB.
-
-Nodes: ``structure.info`` (counts and a readable summary), ``structure.save``
-(JSON), ``structure.load`` (JSON), ``structure.export_mesh`` (STL, OBJ, PLY,
-GLB).  File paths are relative to the graph file's folder.
+/ :meth:`Structure.export_mesh`, which are :mod:`.mesh`'s (trimesh: struts
+as cylinders, cables and tendons as thin tubes, plates as slabs; STL, OBJ,
+PLY or GLB).  The ``structure.*`` nodes are in :mod:`.nodes`.
 """
 from __future__ import annotations
 
@@ -45,13 +47,13 @@ import math
 import os
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from flowgraph.node import Input, Node, Output, Param, node
+from .mesh import MESH_FORMATS, export_mesh, structure_mesh
 
-__all__ = ["Structure", "load_json", "MEMBER_KINDS", "material_EA"]
+__all__ = ["Structure", "load_json", "MEMBER_KINDS", "MESH_FORMATS", "material_EA"]
 
 MEMBER_KINDS = ("cable", "strut", "tendon")
 JSON_FORMAT = "flowgraph.structure"
@@ -90,6 +92,76 @@ def _strings(values: Iterable[Any]) -> tuple[str, ...]:
     return tuple(str(v) for v in values)
 
 
+def _checked_geometry(positions: Any, members: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (N x 3, finite) and members (B x 2 node indices, no self-loops)."""
+    pos = np.array(positions, dtype=float)
+    if pos.ndim != 2 or pos.shape[1] != 3:
+        raise ValueError(f"positions must be an N x 3 array, got shape {pos.shape}")
+    if not np.all(np.isfinite(pos)):
+        raise ValueError("positions contain NaN or infinite values")
+    n = len(pos)
+    mem = np.array(members, dtype=np.int64).reshape(-1, 2) if len(members) else np.zeros((0, 2), np.int64)
+    if len(mem) and (mem.min() < 0 or mem.max() >= n):
+        bad = int(np.flatnonzero((mem < 0).any(1) | (mem >= n).any(1))[0])
+        raise ValueError(f"member {bad} joins nodes {tuple(mem[bad])}, but there are {n} nodes")
+    if len(mem) and np.any(mem[:, 0] == mem[:, 1]):
+        bad = int(np.flatnonzero(mem[:, 0] == mem[:, 1])[0])
+        raise ValueError(f"member {bad} joins node {mem[bad, 0]} to itself")
+    return pos, mem
+
+
+def _checked_names(names: Iterable[Any], n: int) -> tuple[str, ...]:
+    """Unique node names, ``N0``, ``N1``, ... when none are given."""
+    out = _strings(names) if names else tuple(f"N{i}" for i in range(n))
+    if len(out) != n:
+        raise ValueError(f"{len(out)} names for {n} nodes")
+    if len(set(out)) != n:
+        dup = next(x for x in out if out.count(x) > 1)
+        raise ValueError(f"node name {dup!r} is used twice")
+    return out
+
+
+def _checked_labels(kinds: Iterable[Any], groups: Iterable[Any], classes: Iterable[Any],
+                    b: int) -> tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]:
+    """Member kinds (default cable), groups (default the kind) and classes (default the group)."""
+    kinds_ = _strings(kinds) if kinds else ("cable",) * b
+    if len(kinds_) != b:
+        raise ValueError(f"{len(kinds_)} kinds for {b} members")
+    bad_kind = next((k for k in kinds_ if k not in MEMBER_KINDS), None)
+    if bad_kind is not None:
+        raise ValueError(f"member kind {bad_kind!r} is not one of {', '.join(MEMBER_KINDS)}")
+    groups_ = _strings(groups) if groups else kinds_
+    classes_ = _strings(classes) if classes else groups_
+    for label, seq in (("groups", groups_), ("classes", classes_)):
+        if len(seq) != b:
+            raise ValueError(f"{len(seq)} {label} for {b} members")
+    return kinds_, groups_, classes_
+
+
+def _per_member(values: Any, b: int, label: str, *, broadcast: bool) -> np.ndarray:
+    """One positive number (or NaN: unknown) per member; ``broadcast`` accepts a single value."""
+    if values is None:
+        arr = np.full(b, np.nan)
+    elif broadcast:
+        arr = np.broadcast_to(np.array(values, dtype=float), (b,))
+    else:
+        arr = np.array(values, dtype=float).reshape(-1)
+    if arr.shape != (b,):
+        raise ValueError(f"{label} must have one value per member ({b}), got shape {arr.shape}")
+    if np.any(arr <= 0):
+        what = "rest lengths" if label == "rest_lengths" else label
+        raise ValueError(f"{what} must be positive (member {int(np.flatnonzero(arr <= 0)[0])})")
+    return arr
+
+
+def _checked_plates(plates: Iterable[tuple[Any, Iterable[Any]]], n: int) -> tuple[tuple[str, tuple[int, ...]], ...]:
+    out = tuple((str(name), tuple(int(i) for i in idx)) for name, idx in plates)
+    for name, idx in out:
+        if len(idx) < 3 or min(idx) < 0 or max(idx) >= n:
+            raise ValueError(f"plate {name!r} needs at least 3 valid node indices, got {idx}")
+    return out
+
+
 @dataclass(frozen=True, eq=False)
 class Structure:
     """A pin-jointed structure of cables, struts and tendons.  See the module docstring."""
@@ -108,56 +180,19 @@ class Structure:
     meta: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        # validated and frozen field by field, in order: each step may use the ones before
         set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731
-        pos = np.array(self.positions, dtype=float)
-        if pos.ndim != 2 or pos.shape[1] != 3:
-            raise ValueError(f"positions must be an N x 3 array, got shape {pos.shape}")
-        if not np.all(np.isfinite(pos)):
-            raise ValueError("positions contain NaN or infinite values")
-        n = len(pos)
-        mem = np.array(self.members, dtype=np.int64).reshape(-1, 2) if len(self.members) else np.zeros((0, 2), np.int64)
-        b = len(mem)
-        if b and (mem.min() < 0 or mem.max() >= n):
-            bad = int(np.flatnonzero((mem < 0).any(1) | (mem >= n).any(1))[0])
-            raise ValueError(f"member {bad} joins nodes {tuple(mem[bad])}, but there are {n} nodes")
-        if b and np.any(mem[:, 0] == mem[:, 1]):
-            bad = int(np.flatnonzero(mem[:, 0] == mem[:, 1])[0])
-            raise ValueError(f"member {bad} joins node {mem[bad, 0]} to itself")
+        pos, mem = _checked_geometry(self.positions, self.members)
+        n, b = len(pos), len(mem)
         set_("positions", _frozen(pos, float))
         set_("members", _frozen(mem, np.int64))
-        names = _strings(self.names) if self.names else tuple(f"N{i}" for i in range(n))
-        if len(names) != n:
-            raise ValueError(f"{len(names)} names for {n} nodes")
-        if len(set(names)) != n:
-            dup = next(x for x in names if names.count(x) > 1)
-            raise ValueError(f"node name {dup!r} is used twice")
-        set_("names", names)
-        kinds = _strings(self.kinds) if self.kinds else ("cable",) * b
-        for label, seq in (("kinds", kinds),):
-            if len(seq) != b:
-                raise ValueError(f"{len(seq)} {label} for {b} members")
-        bad_kind = next((k for k in kinds if k not in MEMBER_KINDS), None)
-        if bad_kind is not None:
-            raise ValueError(f"member kind {bad_kind!r} is not one of {', '.join(MEMBER_KINDS)}")
+        set_("names", _checked_names(self.names, n))
+        kinds, groups, classes = _checked_labels(self.kinds, self.groups, self.classes, b)
         set_("kinds", kinds)
-        groups = _strings(self.groups) if self.groups else kinds
-        classes = _strings(self.classes) if self.classes else groups
-        for label, seq in (("groups", groups), ("classes", classes)):
-            if len(seq) != b:
-                raise ValueError(f"{len(seq)} {label} for {b} members")
         set_("groups", groups)
         set_("classes", classes)
-        rest = np.full(b, np.nan) if self.rest_lengths is None else np.array(self.rest_lengths, dtype=float).reshape(-1)
-        ea = np.full(b, np.nan) if self.EA is None else np.broadcast_to(np.array(self.EA, dtype=float), (b,))
-        for label, arr in (("rest_lengths", rest), ("EA", ea)):
-            if arr.shape != (b,):
-                raise ValueError(f"{label} must have one value per member ({b}), got shape {arr.shape}")
-        if np.any(rest <= 0):
-            raise ValueError(f"rest lengths must be positive (member {int(np.flatnonzero(rest <= 0)[0])})")
-        if np.any(ea <= 0):
-            raise ValueError(f"EA must be positive (member {int(np.flatnonzero(ea <= 0)[0])})")
-        set_("rest_lengths", _frozen(rest, float))
-        set_("EA", _frozen(ea, float))
+        set_("rest_lengths", _frozen(_per_member(self.rest_lengths, b, "rest_lengths", broadcast=False), float))
+        set_("EA", _frozen(_per_member(self.EA, b, "EA", broadcast=True), float))
         fixed = np.zeros(n, bool) if self.fixed is None else np.array(self.fixed, dtype=bool).reshape(-1)
         if fixed.shape != (n,):
             raise ValueError(f"fixed must have one flag per node ({n}), got shape {fixed.shape}")
@@ -167,11 +202,7 @@ class Structure:
             if q.shape != (b,):
                 raise ValueError(f"force_density must have one value per member ({b}), got shape {q.shape}")
             set_("force_density", _frozen(q, float))
-        plates = tuple((str(name), tuple(int(i) for i in idx)) for name, idx in self.plates)
-        for name, idx in plates:
-            if len(idx) < 3 or min(idx) < 0 or max(idx) >= n:
-                raise ValueError(f"plate {name!r} needs at least 3 valid node indices, got {idx}")
-        set_("plates", plates)
+        set_("plates", _checked_plates(self.plates, n))
         set_("meta", dict(self.meta))
 
     # ----------------------------------------------------------------- basics
@@ -369,49 +400,15 @@ class Structure:
         return path.resolve()
 
     # ------------------------------------------------------------------ mesh
-    def to_mesh(self, *, strut_radius: float | None = None, cable_radius: float | None = None,
-                plate_thickness: float | None = None, sections: int = 12, plates: bool = True) -> Any:
-        """A ``trimesh.Trimesh`` for viewing: struts as cylinders, cables as thin tubes, plates as slabs.
-
-        Radii default to fractions of the median member length.  Each part is
-        coloured by kind (struts dark grey, cables orange, tendons blue, plates
-        light grey).
-        """
-        import trimesh
-
-        scale = float(np.median(self.lengths())) if self.member_count else 1.0
-        strut_radius = scale * 0.02 if strut_radius is None else strut_radius
-        cable_radius = scale * 0.006 if cable_radius is None else cable_radius
-        plate_thickness = scale * 0.02 if plate_thickness is None else plate_thickness
-        colours = {"strut": (60, 60, 60, 255), "cable": (230, 120, 30, 255), "tendon": (40, 90, 200, 255)}
-        parts = []
-        for kind, radius in (("strut", strut_radius), ("cable", cable_radius), ("tendon", cable_radius)):
-            m = self.mask(kind=kind)
-            if m.any():
-                parts.append(_tubes(self.positions[self.members[m, 0]], self.positions[self.members[m, 1]],
-                                    radius, sections, colours[kind]))
-        if plates:
-            for _, idx in self.plates:
-                parts.append(_slab(self.positions[list(idx)], plate_thickness, (200, 200, 200, 255)))
-        if not parts:
-            raise ValueError("the structure has no members or plates to draw")
-        return trimesh.util.concatenate(parts)
+    def to_mesh(self, **options: Any) -> Any:
+        """A ``trimesh.Trimesh`` for viewing (see :func:`.mesh.structure_mesh` for the options)."""
+        return structure_mesh(self, **options)
 
     def export_mesh(self, path: str | os.PathLike[str], **options: Any) -> Path:
         """Write the mesh to ``path``; the format comes from the suffix: .stl, .obj, .ply or .glb."""
-        path = Path(path)
-        fmt = path.suffix.lower().lstrip(".")
-        if fmt not in MESH_FORMATS:
-            raise ValueError(f"{path}: unsupported mesh format {path.suffix!r} (use {', '.join('.' + f for f in MESH_FORMATS)})")
-        mesh = self.to_mesh(**options)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        mesh.export(str(tmp), file_type=fmt)
-        os.replace(tmp, path)
-        return path.resolve()
+        return export_mesh(self, path, **options)
 
 
-MESH_FORMATS = ("stl", "obj", "ply", "glb")
 
 
 def _jsonable(value: Any) -> Any:
@@ -426,62 +423,6 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
-def _tubes(a: np.ndarray, b: np.ndarray, radius: float, sections: int, colour: Sequence[int]) -> Any:
-    """Closed cylinders from every a[k] to b[k], built in one vectorised pass."""
-    import trimesh
-
-    axis = b - a
-    length = np.linalg.norm(axis, axis=1)
-    keep = length > 0
-    a, axis, length = a[keep], axis[keep], length[keep]
-    u = axis / length[:, None]
-    # any vector not parallel to u, then an orthonormal frame (u, e1, e2)
-    helper = np.where(np.abs(u[:, [2]]) < 0.9, [[0.0, 0.0, 1.0]], [[1.0, 0.0, 0.0]])
-    e1 = np.cross(u, helper)
-    e1 /= np.linalg.norm(e1, axis=1)[:, None]
-    e2 = np.cross(u, e1)
-    t = np.linspace(0, 2 * np.pi, sections, endpoint=False)
-    ring = radius * (np.cos(t)[None, :, None] * e1[:, None, :] + np.sin(t)[None, :, None] * e2[:, None, :])
-    bottom = a[:, None, :] + ring
-    top = bottom + axis[:, None, :]
-    k = len(a)
-    verts = np.concatenate([bottom, top, a[:, None, :], (a + axis)[:, None, :]], axis=1)  # (k, 2s+2, 3)
-    s = sections
-    j = np.arange(s)
-    jn = (j + 1) % s
-    side = np.concatenate([np.stack([j, jn, s + j], 1), np.stack([jn, s + jn, s + j], 1)])
-    cap0 = np.stack([np.full(s, 2 * s), jn, j], 1)
-    cap1 = np.stack([np.full(s, 2 * s + 1), s + j, s + jn], 1)
-    local = np.concatenate([side, cap0, cap1])
-    faces = (local[None, :, :] + (np.arange(k) * (2 * s + 2))[:, None, None]).reshape(-1, 3)
-    mesh = trimesh.Trimesh(verts.reshape(-1, 3), faces, process=False)
-    mesh.visual.face_colors = colour
-    return mesh
-
-
-def _slab(points: np.ndarray, thickness: float, colour: Sequence[int]) -> Any:
-    """A convex polygonal slab through ``points`` (projected on their best-fit plane)."""
-    import trimesh
-
-    centre = points.mean(0)
-    _, _, vt = np.linalg.svd(points - centre)
-    normal = vt[2]
-    e1, e2 = vt[0], vt[1]
-    flat = np.stack([(points - centre) @ e1, (points - centre) @ e2], 1)
-    order = np.argsort(np.arctan2(flat[:, 1], flat[:, 0]))
-    ring = centre + flat[order, :1] * e1 + flat[order, 1:] * e2
-    k = len(ring)
-    verts = np.concatenate([ring - normal * thickness / 2, ring + normal * thickness / 2,
-                            [centre - normal * thickness / 2, centre + normal * thickness / 2]])
-    j = np.arange(k)
-    jn = (j + 1) % k
-    faces = np.concatenate([np.stack([np.full(k, 2 * k), jn, j], 1), np.stack([np.full(k, 2 * k + 1), k + j, k + jn], 1),
-                            np.stack([j, jn, k + j], 1), np.stack([jn, k + jn, k + j], 1)])
-    mesh = trimesh.Trimesh(verts, faces, process=False)
-    mesh.visual.face_colors = colour
-    return mesh
-
-
 def load_json(path: str | os.PathLike[str]) -> Structure:
     """Read a structure written by :meth:`Structure.save_json`."""
     path = Path(path)
@@ -490,62 +431,3 @@ def load_json(path: str | os.PathLike[str]) -> Structure:
     except json.JSONDecodeError as exc:
         raise ValueError(f"{path}:{exc.lineno}:{exc.colno}: not valid JSON: {exc.msg}") from None
     return Structure.from_dict(data, source=str(path))
-
-
-# ------------------------------------------------------------------ nodes
-@node("structure.info", outputs={"summary": Output(type=str), "nodes": Output(type=int),
-                                 "members": Output(type=int), "counts": Output(type=dict)})
-def info(structure: Structure = Input(doc="any structure")) -> dict[str, Any]:
-    """Node and member counts per group, and a readable summary."""
-    counts = structure.counts()
-    return {"summary": structure.summary(), "nodes": counts["nodes"], "members": counts["members"],
-            "counts": counts}
-
-
-class Save(Node):
-    """Write a structure as JSON whenever it changes (atomically); outputs the absolute path."""
-
-    type_name = "structure.save"
-    path = Param(type=str, doc="file to write, .json (relative to the graph file)")
-    structure = Input(type=Structure, doc="the structure to save")
-    file = Output(type=str, doc="absolute path of the file written")
-
-    def compute(self, structure: Structure) -> str:
-        return str(structure.save_json(os.path.join(self.base_dir, os.path.expanduser(self.params["path"]))))
-
-
-class Load(Node):
-    """Read a structure from a JSON file written by ``structure.save``."""
-
-    type_name = "structure.load"
-    path = Param(type=str, doc="file to read (relative to the graph file)")
-    structure = Output(type=Structure)
-
-    def compute(self) -> Structure:
-        return load_json(os.path.join(self.base_dir, os.path.expanduser(self.params["path"])))
-
-
-class ExportMesh(Node):
-    """Write a viewable mesh of a structure: .stl, .obj, .ply or .glb (from the path's suffix)."""
-
-    type_name = "structure.export_mesh"
-    path = Param(type=str, doc="file to write; its suffix picks the format")
-    strut_radius = Param(0.0, type=float, unit="m", doc="strut cylinder radius (0: 2 % of the median member length)")
-    cable_radius = Param(0.0, type=float, unit="m", doc="cable tube radius (0: 0.6 % of the median member length)")
-    plates = Param(True, type=bool, doc="draw the structure's plates")
-    structure = Input(type=Structure, doc="the structure to draw")
-    file = Output(type=str, doc="absolute path of the file written")
-
-    def setup(self) -> None:
-        fmt = Path(self.params["path"]).suffix.lower().lstrip(".")
-        if fmt not in MESH_FORMATS:
-            raise ValueError(f"unsupported mesh format {fmt!r} (use {', '.join(MESH_FORMATS)})")
-        for p in ("strut_radius", "cable_radius"):
-            if self.params[p] < 0:
-                raise ValueError(f"{p} must be >= 0, got {self.params[p]}")
-
-    def compute(self, structure: Structure) -> str:
-        p = self.params
-        path = os.path.join(self.base_dir, os.path.expanduser(p["path"]))
-        return str(structure.export_mesh(path, strut_radius=p["strut_radius"] or None,
-                                         cable_radius=p["cable_radius"] or None, plates=p["plates"]))

@@ -1,5 +1,13 @@
 """Tensegrity topologies: the paper's multi-layer spine and the twisted n-prism (single or stacked).
 
+Design: :func:`spine` and :func:`prism` are pure functions from parameters
+to a :class:`~.model.Structure` (the ``tensegrity.*`` nodes in :mod:`.nodes`
+call them once, at load).  :func:`spine` runs named steps: check the
+parameters, fill in the design (:mod:`.spine_design`: ring angles and the
+balanced overlap and stagger), place the nodes, add the members group by
+group, and attach the interior's force densities, the plates and the
+symmetry that form-finding uses.
+
 The spine: what the paper gives, what is derived here, what was corrected
 -------------------------------------------------------------------------
 **From the paper** (Hsieh and Hou, Table 1, n = 3, m = 3): node names
@@ -27,11 +35,14 @@ pattern between every pair of consecutive prisms (named A, B, C, ..., Z, AA,
 AB, ... with names ``<prism><i><j>``; j is always one digit, so ``A100`` is
 i = 10, j = 0).  Struts: every node carries exactly one strut (a "class 1"
 tensegrity, the paper's "discontinuous set of struts"), X_{i-0} - X_{i-1},
-within each prism.  Of the two patterns that give every node one strut
-(X_{i-0} - X_{i-1} and X_{i-0} - X_{(i+1)-1}), the first is the one whose
-equilibria are super-stable from the default design below (the second is its
-mirror image up to the rotation between prisms; it is super-stable for a
-different stagger, see the tests).
+within each prism (``struts: same``, the default).  The other pattern that
+gives every node one strut, X_{i-0} - X_{(i+1)-1}, is ``struts: next``; its
+design is laid out as the mirror image of the ``same`` design
+(:mod:`.spine_design`).  For n = 3 the ``next`` spine *is* the mirror image
+of the ``same`` one, and its equilibria are the mirror images, super-stable
+alike (the tests check both).  For n > 3 it is a different tensegrity (each
+prism's vertical cable ends two nodes from its strut's top); where
+form-finding finds no valid tensegrity near its design it says so.
 
 **Corrected**: for m - 1 prisms there are n(m - 1) vertical cables (as printed)
 and n(m - 1) struts, but the diagonals join *every pair* of consecutive prisms
@@ -49,17 +60,20 @@ the paper's design choices (``paper_layers: true`` enforces them).
 Design geometry
 ---------------
 Prism k's ring j sits at height ``k * (layer_height - overlap) + j *
-layer_height``, node i of it at angle ``a_k + 2 pi i / n + j * tau``.
-``tau`` is the strut's twist; the prism's *twist* in the usual sense (the
-angle from a bottom node to the top node its vertical cable reaches) is
-``tau - 360 / n``.  ``a_{k+1} = a_k + tau + stagger * 360 / n`` places the
-next prism's bottom ring between the top ring's nodes (stagger 0.5 is
-half-way).  With an overlap the saddle 2n-gon zig-zags up and down: a saddle.
+layer_height``, node i of it at angle ``a_k + 2 pi i / n + j * tau``
+(``struts: same``).  ``tau`` is the strut's twist; the prism's *twist* in the
+usual sense (the angle from a bottom node to the top node its vertical cable
+reaches) is ``tau - 360 / n``.  ``a_{k+1} = a_k + tau + stagger * 360 / n``
+places the next prism's bottom ring between the top ring's nodes (stagger
+0.5 is half-way).  With an overlap the saddle 2n-gon zig-zags up and down: a
+saddle.  ``struts: next`` lays the same parameters out as the mirror image
+(every angle negated, each ring renumbered so that i still counts
+anticlockwise), so its struts turn by -tau.
 
-The default design is **balanced** (:func:`balanced_design`).  Every such
-design's interior is an exact equilibrium of the infinitely long spine, with
-one force density per member type (:func:`periodic_cell`).  But a finite
-spine is a free body, so the members joining two prisms must carry zero
+The default design is **balanced** (:func:`.spine_design.balanced_design`).
+Every such design's interior is an exact equilibrium of the infinitely long
+spine, with one force density per member type
+(:func:`.spine_design.periodic_cell`).  But a finite spine is a free body, so the members joining two prisms must carry zero
 resultant axial force and torque, and in general they do not: with no
 overlap the diagonals pull the prisms together and nothing pushes back.
 Such a spine's equilibrium then needs a correction along its whole length:
@@ -83,9 +97,11 @@ equilibrium twist (bottom node to its vertical cable's top node) is
 90 - 180/n degrees and its force densities are horizontal : vertical : strut
 = 1 : 2 sin(pi/n) : -2 sin(pi/n) (Zhang and Ohsaki; the tests check both).
 ``stages: k`` stacks k prisms sharing rings (classic stacked-prism column),
-alternating in chirality so the ring cables between stages balance; such
-columns are not super-stable (each shared ring adds a mechanism), which the
-stability report shows.
+alternating in chirality.  With one force density per class the
+self-equilibrium nearest such a column has members of the wrong sign (for
+n = 3 the last stage's ring, vertical cables and struts), so
+``formfinding.adaptive_force_density`` reports that it has no valid
+tensegrity there (``formfinding.force_density`` takes any force densities).
 
 Materials default to the paper's Table 2: rubber-thread cables and carbon
 fibre tube struts, with typical values (the paper gives no numbers): a 1.5 mm
@@ -94,24 +110,19 @@ E = 70 GPa (EA = 1.54 MN).
 """
 from __future__ import annotations
 
-import functools
 import math
 from typing import Any
 
 import numpy as np
 
-from flowgraph.node import Node, Output, Param
-
 from .model import Structure, material_EA
+from .spine_design import STRUT_PATTERNS, Layout, balanced_design, default_layout, periodic_cell
 
-__all__ = ["spine", "prism", "prism_letter", "CABLE_EA", "STRUT_EA", "SpineNode", "PrismNode"]
+__all__ = ["spine", "prism", "prism_letter", "CABLE_EA", "STRUT_EA", "STRUT_PATTERNS", "balanced_design",
+           "periodic_cell"]
 
 CABLE_EA = material_EA(2e6, diameter=1.5e-3)            # rubber thread, 1.5 mm
 STRUT_EA = material_EA(70e9, diameter=8e-3, inner_diameter=6e-3)  # carbon fibre tube 8/6 mm
-
-# the design when no balanced one exists (or overlap and stagger are given): close to an equilibrium
-DEFAULT_TWIST_EXTRA = 10.0   # degrees added to the lone prism's equilibrium twist
-DEFAULT_STAGGER = 0.6
 
 
 def prism_letter(k: int) -> str:
@@ -140,115 +151,59 @@ def _check_common(n: Any, radius: float, height: float, what: str) -> int:
     return int(n)
 
 
-def _cell_matrix(n: int, radius: float, height: float, step: float, tau: float, psi: float) -> np.ndarray:
-    """Equilibrium of an infinitely long spine's periodic cell: 6 x 5, force densities -> imbalance.
-
-    The interior of a long spine repeats one cell (prism k = prism 0 turned by
-    k psi and raised by k step), so force balance at one bottom-ring and one
-    top-ring node is all of its equilibrium.  Columns: vertical, strut,
-    saddle, bottom diagonal, top diagonal force densities; rows: the force on
-    the bottom node, then on the top node.
-    """
-    def at(k: int, i: int, top: bool) -> np.ndarray:
-        a = k * psi + 2 * np.pi * i / n + (tau if top else 0.0)
-        return np.array([radius * np.cos(a), radius * np.sin(a), k * step + (height if top else 0.0)])
-
-    b, t = at(0, 0, False), at(0, 0, True)
-    M = np.zeros((6, 5))
-    M[:3, 0] = at(0, -1, True) - b
-    M[:3, 1] = t - b
-    M[:3, 2] = (at(-1, 0, True) - b) + (at(-1, 1, True) - b)
-    M[:3, 3] = (at(-1, 0, False) - b) + (at(1, 0, False) - b)
-    M[3:, 0] = at(0, 1, False) - t
-    M[3:, 1] = b - t
-    M[3:, 2] = (at(1, 0, False) - t) + (at(1, -1, False) - t)
-    M[3:, 4] = (at(-1, 0, True) - t) + (at(1, 0, True) - t)
-    return M
-
-
-def periodic_cell(n: int, radius: float, height: float, step: float, tau: float, psi: float) -> dict[str, float]:
-    """The force densities that hold a long spine's interior in equilibrium, and what they carry.
-
-    Returns the five force densities (saddle = 1), the relative imbalance
-    left (0 when the design's interior is an exact equilibrium, as it is for
-    the spine's designs) and the resultant axial force and torque that the
-    members joining two consecutive prisms carry through a cross-section.  A
-    finite spine is a free body: every cross-section must carry zero force and
-    torque, so only a design whose interior carries none can keep its
-    interior uniform; any other needs a correction spread over its whole
-    length (the slow, pinched equilibria of long spines).
-    """
-    M = _cell_matrix(n, radius, height, step, tau, psi)
-    rest = [0, 1, 3, 4]
-    q4, *_ = np.linalg.lstsq(M[:, rest], -M[:, 2], rcond=None)
-    q = np.insert(q4, 2, 1.0)
-    lo_b, lo_t = np.array([radius, 0.0, 0.0]), np.array([radius * math.cos(tau), radius * math.sin(tau), height])
-
-    def at(k: int, i: int, top: bool) -> np.ndarray:
-        a = k * psi + 2 * np.pi * i / n + (tau if top else 0.0)
-        return np.array([radius * np.cos(a), radius * np.sin(a), k * step + (height if top else 0.0)])
-
-    # members from prism 0 to prism 1 (one orbit each): two saddles, a bottom and a top diagonal
-    crossing = [(lo_t, at(1, 0, False), q[2]), (at(0, 1, True), at(1, 0, False), q[2]),
-                (lo_b, at(1, 0, False), q[3]), (lo_t, at(1, 0, True), q[4])]
-    force = sum(qq * (b - a) for a, b, qq in crossing)
-    torque = sum(qq * np.cross(a, b - a) for a, b, qq in crossing)
-    names = ("vertical", "strut", "saddle", "diagonal_bottom", "diagonal_top")
-    out: dict[str, float] = dict(zip(names, map(float, q)))
-    out["imbalance"] = float(np.abs(M @ q).max() / radius)
-    out["axial_force"] = float(n * force[2])
-    out["torque"] = float(n * torque[2])
-    return out
-
-
-def balanced_design(n: int, radius: float, layer_height: float, twist: float) -> tuple[float, float] | None:
-    """Overlap and stagger for which a long spine's interior carries no force or torque (see periodic_cell).
-
-    Solved with scipy's ``fsolve`` from a few starts; only designs with every
-    cable in tension and every strut in compression count; the smallest
-    overlap wins.  None when there is none (n >= 7 for most twists).
-    """
-    from scipy.optimize import fsolve
-
-    tau = math.radians(twist) + 2 * math.pi / n
-
-    def resultants(v: np.ndarray) -> list[float]:
-        cell = periodic_cell(n, radius, layer_height, layer_height - v[0], tau, tau + v[1] * 2 * math.pi / n)
-        return [cell["axial_force"] / radius, cell["torque"] / radius ** 2]
-
-    best: tuple[float, float] | None = None
-    for o0 in (0.02, 0.08, 0.16, 0.3):
-        for st0 in (0.3, 0.45, 0.6, 0.75, 0.9):
-            sol, _, ok, _ = fsolve(resultants, (o0 * layer_height, st0), full_output=True)
-            o, st = float(sol[0]), float(sol[1])
-            if ok != 1 or not (0 <= o < 0.5 * layer_height and 0 < st < 1):
-                continue
-            cell = periodic_cell(n, radius, layer_height, layer_height - o, tau, tau + st * 2 * math.pi / n)
-            signs = (cell["vertical"] > 0 and cell["strut"] < 0 and cell["diagonal_bottom"] > 0
-                     and cell["diagonal_top"] > 0)
-            if signs and cell["imbalance"] < 1e-12 and (best is None or o < best[0]):
-                best = (o, st)
-    return best
-
-
 def spine(n: int = 3, m: int = 3, *, radius: float = 0.05, layer_height: float = 0.05,
           overlap: float | None = None, twist: float | None = None, stagger: float | None = None,
-          cable_EA: float = CABLE_EA, strut_EA: float = STRUT_EA, paper_layers: bool = False) -> Structure:
+          cable_EA: float = CABLE_EA, strut_EA: float = STRUT_EA, paper_layers: bool = False,
+          struts: str = "same") -> Structure:
     """The paper's multi-layer tensegrity spine: n-fold, m layers (m - 1 prisms).
 
     Lengths in metres, twist in degrees, EA in newtons.  By default the
     twist is 90 - 180/n + 60/n degrees and the overlap and stagger are those
-    of :func:`balanced_design` (see the module docstring).
+    of :func:`.spine_design.balanced_design` (see the module docstring).
     ``paper_layers`` enforces the paper's rule m = 3p + 3 and n odd.
+    ``struts`` picks the strut pattern: ``same`` (X_{i-0} - X_{i-1}, the
+    default) or ``next`` (X_{i-0} - X_{(i+1)-1}, laid out as the mirror image).
 
     >>> s = spine(3, 3)
     >>> s.counts()
     {'nodes': 12, 'members': 30, 'horizontal': 6, 'saddle': 6, 'vertical': 6, 'diagonal': 6, 'strut': 6}
+    >>> [name for name, g in zip(spine(3, 2, struts="next").member_names(), spine(3, 2).groups) if g == "strut"]
+    ['A00-A11', 'A10-A21', 'A20-A01']
     """
+    n, m = _check_spine(n, m, radius, layer_height, overlap, stagger, cable_EA, strut_EA, paper_layers, struts)
+    lay = default_layout(n, radius, layer_height, twist, overlap, stagger, struts)
+    prisms = m - 1
+    letters = [prism_letter(k) for k in range(prisms)]
+    positions, names = _spine_nodes(lay, prisms, letters)
+    members, groups, classes = _spine_members(n, prisms, letters, lay.strut_offset)
+    kinds = ["strut" if g == "strut" else "cable" for g in groups]
+    ea = np.where(np.array(kinds) == "strut", strut_EA, cable_EA)
+    i = np.arange(n)
+    fixed = np.zeros(len(positions), bool)
+    fixed[_node(n, 0, i, 0)] = True
+    k_, j_, i_ = (a.ravel() for a in np.meshgrid(np.arange(prisms), np.arange(2), i, indexing="ij"))
+    rotate = _node(n, k_, i_ + 1, j_).tolist()      # node map of one 360/n rotation
+    meta = dict(generator="tensegrity.spine", cyclic_symmetry={"order": n, "node_map": rotate}, n=n, m=m,
+                radius=radius, layer_height=layer_height, overlap=lay.overlap, twist=lay.twist,
+                stagger=lay.stagger, struts=struts, balanced=lay.balanced, prisms=prisms,
+                force_density_hint=_interior_hint(lay, groups, classes),
+                end_plate=[names[x] for x in _node(n, prisms - 1, i, 1)],
+                base_plate=[names[x] for x in _node(n, 0, i, 0)])
+    return Structure(positions=positions, members=members, names=names, kinds=kinds, groups=groups,
+                     classes=classes, EA=ea, fixed=fixed, plates=_spine_plates(n, prisms), meta=meta)
+
+
+def _whole(value: Any, what: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value != int(value):
+        raise ValueError(f"{what}, got {value!r}")
+    return int(value)
+
+
+def _check_spine(n: Any, m: Any, radius: float, layer_height: float, overlap: float | None, stagger: float | None,
+                 cable_EA: float, strut_EA: float, paper_layers: bool, struts: str) -> tuple[int, int]:
+    """Refuse parameters that make no spine (messages quote the valid range); returns (n, m)."""
     n = _check_common(n, radius, layer_height, "layer_height")
-    if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m != int(m):
-        raise ValueError(f"m must be a whole number of layers, got {m!r}")
-    m = int(m)
+    m = _whole(m, "m must be a whole number of layers")
     if m < 2:
         raise ValueError(f"m must be >= 2 layers (2 is a single prism), got {m}")
     if paper_layers:
@@ -263,24 +218,38 @@ def spine(n: int = 3, m: int = 3, *, radius: float = 0.05, layer_height: float =
         raise ValueError(f"stagger must be in (0, 1) (a fraction of 360/n), got {stagger}")
     if cable_EA <= 0 or strut_EA <= 0:
         raise ValueError(f"EA must be positive, got cable_EA={cable_EA}, strut_EA={strut_EA}")
-    twist, overlap, stagger, balanced = _design(n, radius, layer_height, twist, overlap, stagger)
-    tau = math.radians(twist) + 2 * math.pi / n   # strut twist: bottom i -> top i
-    prisms = m - 1
-    letters = [prism_letter(k) for k in range(prisms)]
+    if struts not in STRUT_PATTERNS:
+        raise ValueError(f"struts must be 'same' (X_i0 - X_i1) or 'next' (X_i0 - X_(i+1)1), got {struts!r}")
+    return n, m
 
-    # node (k, i, j) -> index k*2n + j*n + i
-    k_, j_, i_ = np.meshgrid(np.arange(prisms), np.arange(2), np.arange(n), indexing="ij")
-    k_, j_, i_ = k_.ravel(), j_.ravel(), i_.ravel()
-    alpha = np.arange(prisms) * (tau + stagger * 2 * math.pi / n)
-    ang = alpha[k_] + 2 * math.pi * i_ / n + j_ * tau
-    z = k_ * (layer_height - overlap) + j_ * layer_height
-    positions = np.stack([radius * np.cos(ang), radius * np.sin(ang), z], axis=1)
-    names = [f"{letters[k]}{i}{j}" for k, i, j in zip(k_, i_, j_)]
 
-    def node(k: int, i: Any, j: int) -> Any:
-        return k * 2 * n + j * n + np.asarray(i) % n
+def _node(n: int, k: int, i: Any, j: int) -> Any:
+    """Index of node i (any integer, taken mod n) of prism k's ring j: k 2n + j n + i."""
+    return k * 2 * n + j * n + np.asarray(i) % n
 
-    i = np.arange(n)
+
+def _spine_nodes(lay: Layout, prisms: int, letters: list[str]) -> tuple[np.ndarray, list[str]]:
+    """Design positions and names ``<prism><i><j>``, in index order (see :func:`_node`)."""
+    n = lay.n
+    k_, j_, i_ = (a.ravel() for a in np.meshgrid(np.arange(prisms), np.arange(2), np.arange(n), indexing="ij"))
+    ang = k_ * lay.psi + 2 * math.pi * i_ / n + j_ * lay.top
+    z = k_ * lay.step + j_ * lay.layer_height
+    positions = np.stack([lay.radius * np.cos(ang), lay.radius * np.sin(ang), z], axis=1)
+    return positions, [f"{letters[k]}{i}{j}" for k, i, j in zip(k_, i_, j_)]
+
+
+def _spine_members(n: int, prisms: int, letters: list[str],
+                   strut_offset: int) -> tuple[np.ndarray, list[str], list[str]]:
+    """(members, groups, classes), group by group in the paper's order, then the struts.
+
+    Member classes are the orbits of the n-fold rotation about the axis;
+    form-finding gives each one force density.  The design also has a
+    half-turn symmetry swapping its two ends, but imposing it on the force
+    densities leaves fewer super-stable equilibria near the design (n = 5,
+    m = 3 collapses, for one), so the two ends may differ.
+    """
+    i, last = np.arange(n), prisms - 1
+    node = lambda k, i_, j: _node(n, k, i_, j)  # noqa: E731
     members: list[np.ndarray] = []
     groups: list[str] = []
     classes: list[str] = []
@@ -291,11 +260,6 @@ def spine(n: int = 3, m: int = 3, *, radius: float = 0.05, layer_height: float =
         groups.extend([group] * len(pairs))
         classes.extend([cls] * len(pairs))
 
-    # Member classes are the orbits of the n-fold rotation about the axis; form-finding gives each
-    # one force density.  The design also has a half-turn symmetry swapping its two ends, but
-    # imposing it on the force densities leaves fewer super-stable equilibria near the design
-    # (n = 5, m = 3 collapses, for one), so the two ends may differ.
-    last = prisms - 1
     add(node(0, i, 0), node(0, i + 1, 0), "horizontal", "horizontal:bottom")
     add(node(last, i, 1), node(last, i + 1, 1), "horizontal", "horizontal:top")
     for k in range(prisms - 1):   # middle layer k + 1: zig-zag A_{i-1} - B_{i-0} - A_{(i+1)-1}
@@ -309,14 +273,17 @@ def spine(n: int = 3, m: int = 3, *, radius: float = 0.05, layer_height: float =
         add(node(k, i, 0), node(k + 1, i, 0), "diagonal", f"diagonal:{pair}:bottom")
         add(node(k, i, 1), node(k + 1, i, 1), "diagonal", f"diagonal:{pair}:top")
     for k in range(prisms):
-        add(node(k, i, 0), node(k, i, 1), "strut", f"strut:{letters[k]}")
+        add(node(k, i, 0), node(k, i + strut_offset, 1), "strut", f"strut:{letters[k]}")
+    return np.concatenate(members), groups, classes
 
-    mem = np.concatenate(members)
-    kinds = ["strut" if g == "strut" else "cable" for g in groups]
-    ea = np.where(np.array(kinds) == "strut", strut_EA, cable_EA)
-    # the force densities that hold the design's interior in equilibrium start form-finding, so
-    # only the ends need correcting (locally, when the design is balanced)
-    cell = periodic_cell(n, radius, layer_height, layer_height - overlap, tau, tau + stagger * 2 * math.pi / n)
+
+def _interior_hint(lay: Layout, groups: list[str], classes: list[str]) -> dict[str, float]:
+    """The force densities that hold the design's interior in equilibrium (none if it is not one).
+
+    They start form-finding, so only the ends need correcting (locally, when
+    the design is balanced).
+    """
+    cell = periodic_cell(lay)
     hint: dict[str, float] = {}
     if cell["imbalance"] < 1e-9:
         for c, g in zip(classes, groups):
@@ -324,46 +291,18 @@ def spine(n: int = 3, m: int = 3, *, radius: float = 0.05, layer_height: float =
                 hint[c] = cell["diagonal_" + c.rsplit(":", 1)[1]]
             elif g != "horizontal":
                 hint[c] = cell[g]
-    fixed = np.zeros(len(positions), bool)
-    fixed[node(0, i, 0)] = True
-    plates = [("base", tuple(int(x) for x in node(0, i, 0)))]
+    return hint
+
+
+def _spine_plates(n: int, prisms: int) -> list[tuple[str, tuple[int, ...]]]:
+    """The base, one 2n-gon per middle layer, and the top."""
+    i = np.arange(n)
+    plates = [("base", tuple(int(x) for x in _node(n, 0, i, 0)))]
     for k in range(prisms - 1):
-        ring = np.stack([node(k, i, 1), node(k + 1, i, 0)], 1).ravel()
+        ring = np.stack([_node(n, k, i, 1), _node(n, k + 1, i, 0)], 1).ravel()
         plates.append((f"layer {k + 1}", tuple(int(x) for x in ring)))
-    plates.append(("top", tuple(int(x) for x in node(last, i, 1))))
-    rotate = (k_ * 2 * n + j_ * n + (i_ + 1) % n).tolist()     # node map of one 360/n rotation
-    meta = dict(generator="tensegrity.spine", cyclic_symmetry={"order": n, "node_map": rotate}, n=n, m=m, radius=radius, layer_height=layer_height,
-                overlap=overlap, twist=twist, stagger=stagger, balanced=balanced, prisms=prisms,
-                force_density_hint=hint,
-                end_plate=[names[x] for x in node(last, i, 1)], base_plate=[names[x] for x in node(0, i, 0)])
-    return Structure(positions=positions, members=mem, names=names, kinds=kinds, groups=groups, classes=classes,
-                     EA=ea, fixed=fixed, plates=plates, meta=meta)
-
-
-@functools.lru_cache(maxsize=256)
-def _balanced_cached(n: int, radius: float, layer_height: float, twist: float) -> tuple[float, float] | None:
-    return balanced_design(n, radius, layer_height, twist)
-
-
-def _design(n: int, radius: float, layer_height: float, twist: float | None, overlap: float | None,
-            stagger: float | None) -> tuple[float, float, float, bool]:
-    """Fill in the defaults: (twist, overlap, stagger, balanced)."""
-    if overlap is not None and stagger is not None:
-        tw = 90.0 - 180.0 / n + DEFAULT_TWIST_EXTRA if twist is None else float(twist)
-        return tw, float(overlap), float(stagger), False
-    # the default twist, or the given one; without a balanced design at the default, smaller extras
-    extras = [60.0 / n - d for d in range(0, int(60.0 / n))] if twist is None else [float(twist) - 90 + 180.0 / n]
-    for extra in extras:
-        tw = 90.0 - 180.0 / n + extra
-        found = _balanced_cached(n, radius, layer_height, tw)
-        if found is not None:
-            o, st = found
-            if overlap is None and stagger is None:
-                return tw, o, st, True
-            break
-    tw = 90.0 - 180.0 / n + (DEFAULT_TWIST_EXTRA if twist is None else float(twist) - 90 + 180.0 / n)
-    return (tw, 0.0 if overlap is None else float(overlap), DEFAULT_STAGGER if stagger is None else float(stagger),
-            False)
+    plates.append(("top", tuple(int(x) for x in _node(n, prisms - 1, i, 1))))
+    return plates
 
 
 def prism(n: int = 3, stages: int = 1, *, radius: float = 0.05, height: float = 0.08, twist: float | None = None,
@@ -417,71 +356,9 @@ def prism(n: int = 3, stages: int = 1, *, radius: float = 0.05, height: float = 
     fixed[:n] = True
     plates = [("base", tuple(range(n))), ("top", tuple(range(stages * n, (stages + 1) * n)))]
     rotate = [j * n + (i + 1) % n for j in rings for i in range(n)]
-    meta = dict(generator="tensegrity.prism", cyclic_symmetry={"order": n, "node_map": rotate}, n=n, stages=stages, radius=radius, height=height, twist=twist,
+    meta = dict(generator="tensegrity.prism", cyclic_symmetry={"order": n, "node_map": rotate}, n=n, stages=stages,
+                radius=radius, height=height, twist=twist,
                 alternate=alternate, end_plate=[names[x] for x in range(stages * n, (stages + 1) * n)],
                 base_plate=[names[x] for x in range(n)])
     return Structure(positions=positions, members=mem, names=names, kinds=kinds, groups=groups, classes=classes,
                      EA=ea, fixed=fixed, plates=plates, meta=meta)
-
-
-def _number(value: Any, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{name} must be a number or 'auto', got {value!r}")
-    return float(value)
-
-
-class _Generator(Node):
-    """A node that builds its structure once, from its params (so bad params fail at load)."""
-
-    built: Structure
-
-    def compute(self) -> dict[str, Any]:
-        return {"structure": self.built, "counts": self.built.counts()}
-
-
-class SpineNode(_Generator):
-    """The paper's multi-layer tensegrity spine (design geometry; form-find it for equilibrium)."""
-
-    type_name = "tensegrity.spine"
-    n = Param(3, type=int, doc="polygon sides (the paper: odd, >= 3; any n >= 3 is accepted)")
-    m = Param(3, type=int, doc="layers: m - 1 stacked prisms (the paper: 3, 6, 9, ...; any m >= 2)")
-    radius = Param(0.05, type=float, unit="m", doc="ring radius")
-    layer_height = Param(0.05, type=float, unit="m", doc="height of each prism")
-    overlap = Param("auto", doc="m: how far each prism's bottom ring sits below the previous top ring "
-                                "('auto': the balanced design)")
-    twist = Param(0.0, type=float, unit="deg", doc="design twist of each prism (0: 90 - 180/n + 60/n)")
-    stagger = Param("auto", doc="rotation between consecutive prisms, in units of 360/n ('auto': balanced)")
-    cable_EA = Param(CABLE_EA, type=float, unit="N", doc="axial stiffness of the cables")
-    strut_EA = Param(STRUT_EA, type=float, unit="N", doc="axial stiffness of the struts")
-    paper_layers = Param(False, type=bool, doc="enforce the paper's rules: m = 3p + 3 and n odd")
-    structure = Output(type=Structure, doc="the spine")
-    counts = Output(type=dict, doc="nodes, members and members per group")
-
-    def setup(self) -> None:
-        p = self.params
-        # built once: the params are the only inputs, so errors show at load time
-        auto = {k: None if p[k] == "auto" else _number(p[k], k) for k in ("overlap", "stagger")}
-        self.built = spine(p["n"], p["m"], radius=p["radius"], layer_height=p["layer_height"], overlap=auto["overlap"],
-                           twist=p["twist"] or None, stagger=auto["stagger"], cable_EA=p["cable_EA"],
-                           strut_EA=p["strut_EA"], paper_layers=p["paper_layers"])
-
-
-class PrismNode(_Generator):
-    """A twisted tensegrity n-prism, or a column of ``stages`` prisms sharing rings."""
-
-    type_name = "tensegrity.prism"
-    n = Param(3, type=int, doc="polygon sides, >= 3")
-    stages = Param(1, type=int, doc="number of stacked prisms")
-    radius = Param(0.05, type=float, unit="m", doc="ring radius")
-    height = Param(0.08, type=float, unit="m", doc="height of each prism")
-    twist = Param(0.0, type=float, unit="deg", doc="design twist (0: the equilibrium 90 - 180/n)")
-    alternate = Param(True, type=bool, doc="alternate chirality between stages")
-    cable_EA = Param(CABLE_EA, type=float, unit="N", doc="axial stiffness of the cables")
-    strut_EA = Param(STRUT_EA, type=float, unit="N", doc="axial stiffness of the struts")
-    structure = Output(type=Structure, doc="the prism or column")
-    counts = Output(type=dict, doc="nodes, members and members per group")
-
-    def setup(self) -> None:
-        p = self.params
-        self.built = prism(p["n"], p["stages"], radius=p["radius"], height=p["height"], twist=p["twist"] or None,
-                           alternate=p["alternate"], cable_EA=p["cable_EA"], strut_EA=p["strut_EA"])
