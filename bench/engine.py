@@ -8,6 +8,8 @@ Measured in the same run, so the ratios hold on a noisy shared machine:
 * a full evaluation of a 100-node ``core.expression`` chain (every node expired);
 * a re-evaluation after changing the head value (``g.set`` + ``g.solve``), the
   reactive case the engine is built for.  Target: at most 25 microseconds;
+* the same re-evaluation on a chain of a one-line pure node (``x + 1.0``): with next to no
+  compute, what is left is the scheduler's own cost per node;
 * a 100,000-node chain: load, first solve and a head-change re-solve (no
   recursion anywhere, so it must simply work).
 
@@ -25,11 +27,20 @@ import flowgraph
 TARGET_US = 25.0
 
 
-def chain_spec(n: int) -> dict:
+@flowgraph.node("bench.inc")
+def inc(x: float = 0.0) -> float:
+    """x + 1: a node whose compute costs next to nothing."""
+    return x + 1.0
+
+
+def chain_spec(n: int, node_type: str = "core.expression") -> dict:
     nodes = {"head": {"type": "core.value", "params": {"value": 0.0}}}
     prev = "head.value"
     for i in range(n):
-        nodes[f"n{i}"] = {"type": "core.expression", "params": {"expr": "x + 1"}, "in": {"x": prev}}
+        entry = {"type": node_type, "in": {"x": prev}}
+        if node_type == "core.expression":
+            entry["params"] = {"expr": "x + 1"}
+        nodes[f"n{i}"] = entry
         prev = f"n{i}.result"
     return {"flowgraph": 1, "name": f"chain{n}", "nodes": nodes, "outputs": {"tail": prev}}
 
@@ -78,18 +89,32 @@ def main(argv: list[str] | None = None) -> int:
         g.solve()
     t_same = best(unchanged, number, repeat)
 
+    registry = flowgraph.Registry.default()
+    registry.add(inc, "bench/engine.py")
+    pure = flowgraph.load(chain_spec(100, "bench.inc"), registry)
+    pure.solve()
+
+    def pure_change() -> None:
+        state["v"] += 1.0
+        pure.set("head.value", state["v"])
+        pure.solve()
+    t_pure = best(pure_change, number, repeat)
+    assert pure.get("n99.result") == state["v"] + 100.0, "pure chain result wrong"
+
     print(f"{'case':58s} {'per eval':>12s} {'x plain loop':>13s}")
     rows = [
         ("plain Python loop, 100 additions (baseline)", base),
         ("100-node core.expression chain, full evaluation", t_full),
         ("100-node chain, re-evaluation after a head change", t_change),
         ("100-node chain, set to the same value (nothing expires)", t_same),
+        ("100-node chain of a pure x + 1 node, after a head change", t_pure),
     ]
     for label, t in rows:
         print(f"{label:58s} {t * 1e6:10.2f} us {t / base:12.1f}x")
     verdict = "meets" if t_change * 1e6 <= TARGET_US else "MISSES"
     print(f"head-change re-evaluation {t_change * 1e6:.2f} us {verdict} the target of <= {TARGET_US:.0f} us "
           f"({t_change / 100 * 1e9:.0f} ns per node)")
+    print(f"scheduler cost per node (pure chain): {t_pure / 100 * 1e9:.0f} ns")
 
     n = 100_000
     t0 = time.perf_counter()

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
+from .context import capture_warnings
 from .errors import (ExpressionError, FlowgraphError, GraphError, GraphValidationError, Location,
                      NodeError, RegistryError)
 from .graph import Graph, load
@@ -27,7 +28,7 @@ from .spec import GraphSpec, NodeSpec, Wire, read_graph
 
 __all__ = [
     "__version__", "load", "Graph", "Registry", "GraphSpec", "NodeSpec", "Wire", "read_graph",
-    "node", "Node", "NodeType", "Input", "Output", "Param", "REQUIRED", "warn", "MISSING",
+    "node", "Node", "NodeType", "Input", "Output", "Param", "REQUIRED", "warn", "capture_warnings", "MISSING",
     "run_loop", "LoopStats",
     "FlowgraphError", "GraphError", "GraphValidationError", "ExpressionError", "NodeError",
     "RegistryError", "Location",

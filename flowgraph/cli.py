@@ -129,15 +129,25 @@ def _log_problems(graph: Graph, seen: dict[str, tuple]) -> None:
 
 
 def _parse_param_all(args: argparse.Namespace) -> list[tuple[str, str, Any]]:
-    """(flag as written, param, value) of every ``--param-all NAME=VALUE`` and plugin shorthand."""
+    """(flag as written, param, value) of every ``--param-all NAME=VALUE`` and plugin shorthand.
+
+    In the order given on the command line, so a later flag wins.  ``--param-all`` values are
+    read as YAML (text that is not YAML stays text, as with ``--set``); a plugin flag's value is
+    passed as written.
+    """
     out = []
-    for item in getattr(args, "param_all", None) or []:
-        name, sep, text = item.partition("=")
+    for opt, value in getattr(args, "param_all", None) or []:
+        if opt is not None:
+            out.append((f"{opt.flag} {value}", opt.param, value))
+            continue
+        name, sep, text = value.partition("=")
         if not sep or not name.isidentifier():
-            raise FlowgraphError(f"--param-all {item!r}: expected NAME=VALUE")
-        out.append((f"--param-all {item}", name, yaml.safe_load(text) if text else text))
-    for opt, value in getattr(args, "plugin_params", None) or []:
-        out.append((f"{opt.flag} {value}", opt.param, value))
+            raise FlowgraphError(f"--param-all {value!r}: expected NAME=VALUE")
+        try:
+            parsed = yaml.safe_load(text) if text else text
+        except yaml.YAMLError:
+            parsed = text
+        out.append((f"--param-all {value}", name, parsed))
     return out
 
 
@@ -157,6 +167,26 @@ def _apply_param_all(spec: Any, registry: Registry, flag: str, param: str, value
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    graph, settings = _build_graph(args)
+    ticks, rate = _schedule(args, graph.spec)
+    seen: dict[str, tuple] = {}
+    on_tick, on_slow = _tick_reporters(args, graph, settings, rate, seen)
+    if args.profile:
+        graph.start_profiling()
+    previous = signal.getsignal(signal.SIGTERM)
+    signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        stats = run_loop(graph, ticks=ticks, rate=rate, on_tick=on_tick, on_slow=on_slow)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        graph.close()
+    _log_problems(graph, seen)
+    _print_run_result(args, graph, stats, rate)
+    return 1 if any(st.state == "error" for st in graph.problems.values()) else 0
+
+
+def _build_graph(args: argparse.Namespace) -> tuple[Graph, list[tuple[str, Any]]]:
+    """The graph of ``args.file`` with ``--param-all`` (and plugin flags) and ``--set`` applied; the settings."""
     registry = _registry(args)
     settings = _parse_set(args.set or [])
     spec = read_graph(args.file)
@@ -169,6 +199,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     except BaseException:
         graph.close()   # nodes may hold files or ports already
         raise
+    return graph, settings
+
+
+def _schedule(args: argparse.Namespace, spec: Any) -> tuple[int | None, float | None]:
+    """(ticks, rate): the flags, else the file's ``run:`` section, else one tick (``--watch``: forever at 10 Hz)."""
     ticks = args.ticks if args.ticks is not None else spec.run.ticks
     if ticks is None:
         ticks = None if args.watch else 1
@@ -177,7 +212,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     rate = args.rate if args.rate is not None else spec.run.rate
     if args.watch and rate is None:
         rate = 10.0
-    seen: dict[str, tuple] = {}
+    return ticks, rate
+
+
+def _tick_reporters(args: argparse.Namespace, graph: Graph, settings: Sequence[tuple[str, Any]],
+                    rate: float | None, seen: dict[str, tuple]) -> tuple[Any, Any]:
+    """run_loop's ``on_tick`` (reload, log problems, trace) and ``on_slow`` (report slow ticks, thinned out)."""
     last_outputs: dict[str, str] = {}
     watch_state = {"mtime": _mtime(args.file), "checked": time.monotonic()}
     slow_reports = {"n": 0}
@@ -202,16 +242,11 @@ def cmd_run(args: argparse.Namespace) -> int:
             print(f"slow tick {k}: took {took * 1e3:.2f} ms, ended {late * 1e3:.2f} ms past its deadline "
                   f"(period {1e3 / rate:.2f} ms; {slow_reports['n']} slow so far)", file=sys.stderr)
 
-    if args.profile:
-        graph.start_profiling()
-    previous = signal.getsignal(signal.SIGTERM)
-    signal.signal(signal.SIGTERM, _raise_interrupt)
-    try:
-        stats = run_loop(graph, ticks=ticks, rate=rate, on_tick=on_tick, on_slow=on_slow)
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-        graph.close()
-    _log_problems(graph, seen)
+    return on_tick, on_slow
+
+
+def _print_run_result(args: argparse.Namespace, graph: Graph, stats: Any, rate: float | None) -> None:
+    """Outputs (or the JSON summary) on stdout; the run summary and the profile on stderr."""
     if args.json:
         # after per-tick JSON lines (--trace, --watch) the summary is one more line, not a block
         summary = {**graph.report(), "stats": stats.as_dict()}
@@ -224,7 +259,6 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(("stopped: " if stats.interrupted else "") + stats.summary(), file=sys.stderr)
     if args.profile and not args.json:
         _print_profile(graph.profile(), stats.elapsed)
-    return 1 if any(st.state == "error" for st in graph.problems.values()) else 0
 
 
 def _print_profile(rows: list[dict[str, Any]], elapsed: float, limit: int = 20) -> None:
@@ -417,10 +451,13 @@ def cmd_schema(args: argparse.Namespace) -> int:
     return 0
 
 
-class _PluginParam(argparse.Action):
-    """Collects (ParamOption, value) pairs of plugin flags in the order given."""
+class _ParamAllAction(argparse.Action):
+    """Collects ``--param-all`` items and plugin flags in one list, in the order given.
 
-    def __init__(self, *args: Any, option: ParamOption, **kw: Any) -> None:
+    Each entry is (ParamOption, value) for a plugin flag, (None, "NAME=VALUE") for ``--param-all``.
+    """
+
+    def __init__(self, *args: Any, option: ParamOption | None = None, **kw: Any) -> None:
         super().__init__(*args, **kw)
         self.option = option
 
@@ -450,10 +487,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--profile", action="store_true",
                    help="time every node; print the slowest at the end (in --json: a 'profile' list)")
     r.add_argument("-q", "--quiet", action="store_true", help="no node logs or run summary on stderr")
-    r.add_argument("--param-all", action="append", metavar="NAME=VALUE",
+    r.add_argument("--param-all", metavar="NAME=VALUE", dest="param_all", action=_ParamAllAction,
                    help="set the param NAME of every node that has one (repeatable; VALUE read as YAML)")
     for opt in plugin_options():
-        r.add_argument(opt.flag, metavar=opt.metavar, dest="plugin_params", action=_PluginParam, option=opt,
+        r.add_argument(opt.flag, metavar=opt.metavar, dest="param_all", action=_ParamAllAction, option=opt,
                        help=opt.help or f"set the '{opt.param}' param of every node that has one")
     with_nodes(r)
     r.set_defaults(func=cmd_run)

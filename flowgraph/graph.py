@@ -29,6 +29,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from ._util import gc_paused
+from .context import capture_warnings
 from .errors import GraphValidationError, NodeError
 from .registry import Registry
 from .scheduler import MISSING, NodeStatus, Scheduler
@@ -71,10 +72,12 @@ class Graph:
     def __init__(self, spec: GraphSpec, registry: Registry | None = None):
         self.registry = registry or Registry.default()
         self.spec = spec
+        self._setup_warnings: dict[str, list[str]] = {}   # from setup(), until the scheduler takes them
         with gc_paused():
             self.nodes: list[ResolvedNode] = resolve(spec, self.registry)
             self._instances = {rn.id: self._make_instance(rn) for rn in self.nodes}
             self.scheduler = Scheduler(self.nodes, [self._instances[rn.id] for rn in self.nodes])
+            self._hand_over_setup_warnings()
         self._closed = False
         self._last_tick: float | None = None
 
@@ -82,11 +85,21 @@ class Graph:
     def _make_instance(self, rn: ResolvedNode) -> Any:
         inst = rn.type.factory(rn.id, rn.params, self.spec.base_dir)
         if rn.type.stateful:
-            try:
-                inst.setup()
-            except Exception as exc:  # stays on the node, retried when the node next runs
-                return _SetupFailed(inst, exc)
+            with capture_warnings() as caught:   # setup's warnings belong to this node
+                try:
+                    inst.setup()
+                except Exception as exc:  # stays on the node, retried when the node next runs
+                    inst = _SetupFailed(inst, exc)
+            if caught:
+                self._setup_warnings[rn.id] = caught
         return inst
+
+    def _hand_over_setup_warnings(self) -> None:
+        """Put the warnings of the setups just run on their nodes, shown through their next compute."""
+        for nid, messages in self._setup_warnings.items():
+            if nid in self.scheduler.position:
+                self.scheduler.keep_warnings(self.scheduler.position[nid], messages)
+        self._setup_warnings.clear()
 
     # -- values ----------------------------------------------------------------------------------
     def _target(self, target: str, port: str | None) -> tuple[str, str]:
@@ -281,6 +294,7 @@ class Graph:
                 seconds[i], runs[i] = old_seconds[j], old_runs[j]
             scheduler.profile = (seconds, runs)
         self.spec, self.nodes, self._instances, self.scheduler = spec, nodes, instances, scheduler
+        self._hand_over_setup_warnings()
         return {"kept": sorted(keep), "added": sorted(set(instances) - set(keep)),
                 "removed": sorted(set(old_ids) - set(instances))}
 
@@ -291,12 +305,15 @@ class Graph:
         self._closed = True
         for rn in self.nodes:
             inst = self._instances[rn.id]
-            try:
-                if hasattr(inst, "close"):
-                    inst.close()
-            except Exception as exc:
+            with capture_warnings() as caught:   # close's warnings belong to this node
+                try:
+                    if hasattr(inst, "close"):
+                        inst.close()
+                except Exception as exc:
+                    caught.append(f"close failed: {type(exc).__name__}: {exc}")
+            if caught:
                 st = self.status(rn.id)
-                st.warnings = st.warnings + [f"close failed: {type(exc).__name__}: {exc}"]
+                st.warnings = st.warnings + caught
 
     def __enter__(self) -> "Graph":
         return self

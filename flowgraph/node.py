@@ -39,6 +39,7 @@ import typing
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Mapping
 
+from .context import warn
 from .types import ANY, PortType, as_type
 
 __all__ = ["REQUIRED", "Input", "Output", "Param", "NodeType", "Node", "node", "warn"]
@@ -168,17 +169,6 @@ class _FunctionInstance:
         self.params = dict(params)
 
 
-# -- warnings raised from inside compute ----------------------------------------------------------
-# The scheduler drains this list after each node it runs; a module-level list is
-# the cheapest way for a plain function to report without a context object.
-_pending_warnings: list[str] = []
-
-
-def warn(message: str) -> None:
-    """Attach a warning to the node that is being computed (shown in ``--json`` and the log)."""
-    _pending_warnings.append(str(message))
-
-
 def node(name: str, *, outputs: Mapping[str, Any] | typing.Sequence[str] | None = None,
          doc: str | None = None) -> Callable[[Callable[..., Any]], NodeType]:
     """Declare a pure node type from a typed function.
@@ -206,40 +196,49 @@ def node(name: str, *, outputs: Mapping[str, Any] | typing.Sequence[str] | None 
 
     def wrap(fn: Callable[..., Any]) -> NodeType:
         hints = typing.get_type_hints(fn, include_extras=True)
-        sig = inspect.signature(fn)
-        inputs: dict[str, Input] = {}
-        for pname, p in sig.parameters.items():
-            if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD, p.KEYWORD_ONLY):
-                raise TypeError(f"node {name!r}: argument {pname!r} must be positional-or-keyword")
-            ann = hints.get(pname)
-            meta = None
-            if typing.get_origin(ann) is typing.Annotated:
-                meta = next((a for a in typing.get_args(ann)[1:] if isinstance(a, Input)), None)
-            if isinstance(p.default, Input):
-                meta = p.default
-            default = p.default if p.default is not p.empty and not isinstance(p.default, Input) else REQUIRED
-            port = meta or Input()
-            if port.default is REQUIRED and default is not REQUIRED:
-                port = replace(port, default=default)
-            if port.type is None and ann is not None:
-                port = replace(port, type=ann)
-            inputs[pname] = replace(port, name=pname)
-        outs: dict[str, Output] = {}
-        ret = hints.get("return")
-        if outputs is None:
-            outs["result"] = Output(type=ret, name="result")
-        elif isinstance(outputs, Mapping):
-            for oname, o in outputs.items():
-                o = o if isinstance(o, Output) else Output(type=o)
-                outs[oname] = replace(o, name=oname)
-        else:
-            for oname in outputs:
-                outs[oname] = Output(name=oname)
-        return NodeType(name=name, doc=inspect.cleandoc(doc or fn.__doc__ or ""), inputs=inputs,
-                        outputs=outs, function=fn, module=fn.__module__,
+        return NodeType(name=name, doc=inspect.cleandoc(doc or fn.__doc__ or ""),
+                        inputs=_function_inputs(name, fn, hints),
+                        outputs=_function_outputs(outputs, hints.get("return")), function=fn, module=fn.__module__,
                         factory=lambda node_id, params, base_dir=".": _FunctionInstance(fn, node_id, params))
 
     return wrap
+
+
+def _function_inputs(name: str, fn: Callable[..., Any], hints: Mapping[str, Any]) -> dict[str, Input]:
+    """One input port per argument: type from the annotation, default from the default or an Input."""
+    inputs: dict[str, Input] = {}
+    for pname, p in inspect.signature(fn).parameters.items():
+        if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD, p.KEYWORD_ONLY):
+            raise TypeError(f"node {name!r}: argument {pname!r} must be positional-or-keyword")
+        ann = hints.get(pname)
+        meta = None
+        if typing.get_origin(ann) is typing.Annotated:
+            meta = next((a for a in typing.get_args(ann)[1:] if isinstance(a, Input)), None)
+        if isinstance(p.default, Input):
+            meta = p.default
+        default = p.default if p.default is not p.empty and not isinstance(p.default, Input) else REQUIRED
+        port = meta or Input()
+        if port.default is REQUIRED and default is not REQUIRED:
+            port = replace(port, default=default)
+        if port.type is None and ann is not None:
+            port = replace(port, type=ann)
+        inputs[pname] = replace(port, name=pname)
+    return inputs
+
+
+def _function_outputs(outputs: Mapping[str, Any] | typing.Sequence[str] | None, ret: Any) -> dict[str, Output]:
+    """``result`` typed by the return annotation, or the ports ``outputs=`` names (types or Outputs)."""
+    outs: dict[str, Output] = {}
+    if outputs is None:
+        outs["result"] = Output(type=ret, name="result")
+    elif isinstance(outputs, Mapping):
+        for oname, o in outputs.items():
+            o = o if isinstance(o, Output) else Output(type=o)
+            outs[oname] = replace(o, name=oname)
+    else:
+        for oname in outputs:
+            outs[oname] = Output(name=oname)
+    return outs
 
 
 class Node:
@@ -271,7 +270,8 @@ class Node:
         """Release resources (ports, files).  Called once when the graph stops."""
 
     def warn(self, message: str) -> None:
-        warn(message)
+        """Attach a warning to this node while it runs (:func:`flowgraph.warn`; outside a run: logged)."""
+        warn(message, node=self.id)
 
     @classmethod
     def ports(cls, params: Mapping[str, Any]) -> tuple[dict[str, Input], dict[str, Output]]:

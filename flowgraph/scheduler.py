@@ -34,6 +34,12 @@ is expired again at the next tick so it retries.  Status bookkeeping never
 touches the hot path: a node whose status must change on its next run has its
 runner temporarily wrapped.
 
+Warnings stay on their node too: ``flowgraph.warn`` appends to this scheduler's own
+collector, which a context variable binds for the length of each solve (and of the tick
+calls), and the scheduler moves what it holds onto the status of the node that just ran
+(:mod:`flowgraph.context`).  No state is shared between schedulers, so two graphs solving at
+once never mix their warnings, and the per-node cost is one truth test of a list.
+
 Delayed wires (``delay: k``) carry the value their source had ``k`` ticks ago;
 they are updated at the start of each tick (:meth:`Scheduler.begin_tick`) and
 are the only legal way to close a cycle.  Inside a cycle, when the source had
@@ -47,12 +53,14 @@ import time
 import traceback
 from collections import deque
 from dataclasses import dataclass, field
+from threading import get_ident
 from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from .context import _enter, _new_running, _running
 from .errors import NodeError
-from .node import Input, _pending_warnings
+from .node import Input
 from .spec import ResolvedNode
 
 __all__ = ["MISSING", "NodeStatus", "Scheduler", "values_equal"]
@@ -164,7 +172,9 @@ class Scheduler:
     ``time_driven``  positions of nodes with ``tick(dt)``
     ``failed``       positions that failed in this tick (retried at the next)
     ``inline``       per position: what solve() needs to run a one-input node inline, or None
-    ``_tick_warnings`` warnings raised in ``tick()``, kept through that tick's compute
+    ``_warnings``    the collector bound while this scheduler solves or ticks: where ``flowgraph.warn``
+                     goes (:mod:`flowgraph.context`); emptied onto a node's status after its compute
+    ``_kept_warnings`` warnings raised in ``tick()`` or ``setup()``, kept through the next compute
     ``profile``      None, or per position (seconds spent, runs) while timing nodes
     ``ticks``        ticks begun so far
     """
@@ -174,21 +184,33 @@ class Scheduler:
         n = len(self.nodes)
         self.position = {rn.id: i for i, rn in enumerate(self.nodes)}
         self.instances = list(instances)
-        self.values: list[Any] = []
-        self.out_slot: list[dict[str, int]] = []
-        self.in_slot: list[dict[str, int]] = []
-        self.const_slot: dict[tuple[str, str], int] = {}
-        self.delays: list[_Delay] = []
         self.expired = bytearray(n)
         self.low = n
         self.status = [NodeStatus() for _ in range(n)]
         self.failed: set[int] = set()
-        self._tick_warnings: dict[int, list[str]] = {}   # warnings from tick(), kept through compute
+        self._warnings: list[str] = []   # the running collector during solve() and begin_tick()
+        self._kept_warnings: dict[int, list[str]] = {}   # from tick() or setup(), kept through compute
         self.profile: tuple[list[float], list[int]] | None = None  # per node: seconds, runs (when timing)
         self._slot_names: dict[int, str] | None = None   # slot -> 'node.port', for skip messages
         self.ticks = 0
         self.last_run_count = 0
         self.time_driven = [i for i, rn in enumerate(self.nodes) if rn.type.time_driven]
+        self._lay_out_slots()
+        self._mark_feedback_delays()
+        self._build_runners()
+        self.expire_all()
+
+    def _lay_out_slots(self) -> None:
+        """Give every output, unwired input and delayed wire its slot; note who reads each slot.
+
+        Sets ``values``, ``out_slot``, ``in_slot``, ``const_slot``, ``delays``, ``consumers`` and
+        ``_modes`` (per node, per input: how a runner treats an arriving list).
+        """
+        self.values: list[Any] = []
+        self.out_slot: list[dict[str, int]] = []
+        self.in_slot: list[dict[str, int]] = []
+        self.const_slot: dict[tuple[str, str], int] = {}
+        self.delays: list[_Delay] = []
         consumers: list[list[int]] = []
 
         def new_slot(value: Any = MISSING) -> int:
@@ -223,10 +245,13 @@ class Scheduler:
             self.in_slot.append(slots)
             modes.append(node_modes)
         self.consumers: list[tuple[int, ...]] = [tuple(sorted(set(c))) for c in consumers]
-        self._mark_feedback_delays()
         self._modes = modes
+
+    def _build_runners(self) -> None:
+        """Per node: its list matcher, its runner, its inline entry; every runner starts watched."""
+        n = len(self.nodes)
         self._matchers = [_matcher(inst.compute, m, None if len(rn.outputs) == 1 else tuple(rn.outputs))
-                          for rn, inst, m in zip(self.nodes, self.instances, modes)]
+                          for rn, inst, m in zip(self.nodes, self.instances, self._modes)]
         self.runners: list[Callable[[], None]] = [self._make_runner(i) for i in range(n)]
         self._plain_runners = list(self.runners)
         # One-input, one-output nodes are run inline by solve() (no runner frame); None = use runners[i].
@@ -234,13 +259,55 @@ class Scheduler:
         self.inline: list[tuple | None] = list(self._inline_plain)
         for i in range(n):
             self._watch(i)
-        self.expire_all()
 
     # -- runners ----------------------------------------------------------------------------------
     def _make_runner(self, i: int) -> Callable[[], None]:
-        rn = self.nodes[i]
-        inst = self.instances[i]
-        call = inst.compute
+        """The closure that runs node i: hand-specialised for two inputs and one output, else general."""
+        modes = self._modes[i]
+        if len(self.out_slot[i]) == 1 and len(self.in_slot[i]) == 2 and _WRAP_LIST not in modes:
+            return self._make_runner2(i)
+        return self._make_general_runner(i)
+
+    def _make_runner2(self, i: int) -> Callable[[], None]:
+        """Two inputs, one output: the commonest shape after one-input nodes (run inline by solve()).
+
+        Its compare-and-store lines repeat solve()'s on purpose: a shared helper would add a
+        call per node on the hot path.
+        """
+        call = self.instances[i].compute
+        values, expired = self.values, self.expired
+        s0, s1 = self.in_slot[i].values()
+        (o,) = self.out_slot[i].values()
+        oc = self.consumers[o]
+        match = self._matchers[i]
+        chk = _CHECK_LIST in self._modes[i]
+        missing = MISSING
+        same = values_equal
+
+        def run2() -> None:
+            x = values[s0]
+            y = values[s1]
+            if x is missing or y is missing:
+                raise UpstreamMissing
+            if chk and (type(x) is list or type(y) is list):
+                out = match((x, y))
+            else:
+                out = call(x, y)
+            old = values[o]
+            t = type(out)
+            if t is float or t is int:
+                if type(old) is t and out == old:
+                    return
+            elif out is old or same(out, old):
+                return
+            values[o] = out
+            for j in oc:
+                expired[j] = 1
+        return run2
+
+    def _make_general_runner(self, i: int) -> Callable[[], None]:
+        """Any arity, any number of outputs; list inputs wrapped, longest-list matching on request."""
+        call = self.instances[i].compute
         values, expired, consumers = self.values, self.expired, self.consumers
         ins = tuple(self.in_slot[i].values())
         modes = tuple(self._modes[i])
@@ -249,44 +316,10 @@ class Scheduler:
         single = len(outs) == 1
         missing = MISSING
         same = values_equal
-
-        # Two-input single-output nodes get a hand-specialised runner (the commonest
-        # shape after one-input nodes, which solve() runs inline without a runner).
-        # Its compare-and-store lines repeat solve()'s on purpose: a shared helper
-        # would add a call per node on the hot path.
-        if single and len(ins) == 2 and _WRAP_LIST not in modes:
-            o = outs[0]
-            oc = consumers[o]
-            match = self._matchers[i]
-            s0, s1 = ins
-            chk = _CHECK_LIST in modes
-
-            def run2() -> None:
-                x = values[s0]
-                y = values[s1]
-                if x is missing or y is missing:
-                    raise UpstreamMissing
-                if chk and (type(x) is list or type(y) is list):
-                    out = match((x, y))
-                else:
-                    out = call(x, y)
-                old = values[o]
-                t = type(out)
-                if t is float or t is int:
-                    if type(old) is t and out == old:
-                        return
-                elif out is old or same(out, old):
-                    return
-                values[o] = out
-                for j in oc:
-                    expired[j] = 1
-            return run2
-
-        # general runner: any arity, any number of outputs
         match = self._matchers[i]
         any_check = _CHECK_LIST in modes
         wraps = tuple(k for k, m in enumerate(modes) if m == _WRAP_LIST)
-        node_id = rn.id
+        node_id = self.nodes[i].id
 
         def run() -> None:
             args = [values[s] for s in ins]
@@ -343,12 +376,16 @@ class Scheduler:
         status = self.status[i]
         runners, inline, fast = self.runners, self.inline, self._inline_plain[i]
 
-        tick_warnings = self._tick_warnings
+        kept_warnings = self._kept_warnings
 
         def watched() -> None:
             plain()
             status.state, status.message, status.traceback = "ok", "", ""
-            status.warnings = tick_warnings.pop(i, [])   # those from this tick's tick() stay
+            kept = kept_warnings.pop(i, None)
+            if kept:   # from this tick's tick() (or setup): they stay through this compute, not the next
+                status.warnings = kept
+                return
+            status.warnings = []
             runners[i] = plain
             inline[i] = fast
         runners[i] = watched
@@ -394,10 +431,18 @@ class Scheduler:
                     self.expire(j)   # also from begin_tick, outside a solve: keep `low` right
 
     def _take_warnings(self, i: int) -> None:
-        pending = _pending_warnings
+        """Move what the collector holds onto node i's status (it ran last)."""
+        pending = self._warnings
         self.status[i].warnings = self.status[i].warnings + pending
         pending.clear()
         self._watch(i)
+
+    def keep_warnings(self, i: int, messages: Sequence[str]) -> None:
+        """Warnings node i raised outside a solve (its ``setup``): shown through its next compute."""
+        if messages:
+            self._kept_warnings.setdefault(i, []).extend(messages)
+            self.status[i].warnings = self.status[i].warnings + list(messages)
+            self._watch(i)
 
     # -- the two phases -----------------------------------------------------------------------
     def expire(self, i: int) -> None:
@@ -411,15 +456,41 @@ class Scheduler:
         self.low = 0
 
     def solve(self) -> int:
-        """Run every expired node once, in topological order; return how many ran."""
-        if self.profile is not None:
-            return self._solve_timed()
+        """Run every expired node once, in topological order; return how many ran.
+
+        ``flowgraph.warn`` inside a compute goes to this scheduler's collector, bound for the
+        length of the solve and emptied onto each node's status right after that node ran.
+        """
+        n = len(self.expired)
+        first = self.expired.find(1, self.low) if self.low < n else -1
+        if first < 0:                   # nothing expired: nothing to bind either
+            self.low = n
+            self.last_run_count = 0
+            return 0
+        pending = self._warnings
+        if pending:
+            pending.clear()             # nothing left over from an interrupted solve
+        # push this scheduler's collector (flowgraph.context._enter, inlined: solve() runs every tick)
+        running = _running.get()
+        if running is None or running.thread != get_ident():
+            running = _new_running()
+        stack = running.stack
+        stack.append(pending)
+        try:
+            ran = self._solve_timed(first) if self.profile is not None else self._solve(first)
+        finally:
+            stack.pop()
+        self.low = n
+        self.last_run_count = ran
+        return ran
+
+    def _solve(self, i: int) -> int:
+        """solve()'s loop.  One loop on purpose: it is the hot path, and a helper call per node would cost."""
         expired, runners, inline, values = self.expired, self.runners, self.inline, self.values
-        pending = _pending_warnings
+        pending = self._warnings
         missing = MISSING
         same = values_equal
         n = len(expired)
-        i = expired.find(1, self.low) if self.low < n else -1
         ran = 0
         while i >= 0:
             expired[i] = 0
@@ -469,17 +540,13 @@ class Scheduler:
                 break
             if not expired[i]:
                 i = expired.find(1, i)
-        self.low = n
-        self.last_run_count = ran
         return ran
 
-    def _solve_timed(self) -> int:
-        """solve() that times every node (``profile``); each node runs through its runner."""
+    def _solve_timed(self, i: int) -> int:
+        """solve()'s loop when timing every node (``profile``); each node runs through its runner."""
         seconds, runs = self.profile
-        expired, runners, pending = self.expired, self.runners, _pending_warnings
+        expired, runners, pending = self.expired, self.runners, self._warnings
         clock = time.perf_counter
-        n = len(expired)
-        i = expired.find(1, self.low) if self.low < n else -1
         ran = 0
         while i >= 0:
             expired[i] = 0
@@ -497,8 +564,6 @@ class Scheduler:
             if pending:
                 self._take_warnings(i)
             i = expired.find(1, i + 1)
-        self.low = n
-        self.last_run_count = ran
         return ran
 
     def _mark_feedback_delays(self) -> None:
@@ -537,7 +602,17 @@ class Scheduler:
         for i in self.failed:
             self.expire(i)
         self.failed.clear()
-        pending = _pending_warnings
+        if self.time_driven:
+            self._warnings.clear()
+            running = _enter(self._warnings)
+            try:
+                self._tick_nodes(dt)
+            finally:
+                running.pop()
+
+    def _tick_nodes(self, dt: float) -> None:
+        """Call ``tick(dt)`` on the time-driven nodes (the collector is bound); expire those that ask."""
+        pending = self._warnings
         for i in self.time_driven:
             try:
                 keep = self.instances[i].tick(dt)
@@ -546,7 +621,7 @@ class Scheduler:
                 self._fail(i, exc)
                 continue
             if pending:
-                self._tick_warnings[i] = list(pending)
+                self._kept_warnings[i] = list(pending)
                 self.status[i].warnings = []
                 self._take_warnings(i)
             if keep is not False:

@@ -248,7 +248,10 @@ def resolve(spec: GraphSpec, registry: Registry) -> list[ResolvedNode]:
     """Check a spec against the registry; return its nodes in topological order.
 
     The order is deterministic: Kahn's algorithm over the non-delayed wires,
-    ties broken by the order of the nodes in the file.
+    ties broken by the order of the nodes in the file.  The checks run in
+    named steps (:class:`_Resolver`): each node's type, params, ports,
+    constants and inputs; then the wires between nodes; then the graph's
+    outputs; then the order, which names any cycle without a delay.
 
     Raises
     ------
@@ -256,19 +259,64 @@ def resolve(spec: GraphSpec, registry: Registry) -> list[ResolvedNode]:
         With every problem found (unknown types, ports and params, wrong
         types, missing inputs, dangling wires, cycles without a delay).
     """
-    errors: list[GraphError] = []
-
-    def err(message: str, *path: Any, key: bool = False, fld: str | None = None) -> None:
-        errors.append(GraphError(message, spec.where(*path, key=key),
-                                 fld if fld is not None else ".".join(str(p) for p in path)))
-
-    resolved: dict[str, ResolvedNode] = {}
+    checks = _Resolver(spec, registry)
     for nid, ns in spec.nodes.items():
+        rn = checks.resolve_node(nid, ns)
+        if rn is not None:
+            checks.resolved[nid] = rn
+    checks.check_wires()
+    checks.check_outputs()
+    order = _topological_order(spec, checks.resolved, checks.errors)
+    if checks.errors:
+        raise GraphValidationError(sorted(checks.errors, key=lambda e: (e.location.line, e.location.col)))
+    return [checks.resolved[n] for n in order]
+
+
+class _Resolver:
+    """The semantic checks of one spec, one method per step; every error found goes to ``errors``.
+
+    The steps append errors in the file's order (node by node, then wires, then outputs), and
+    :func:`resolve` sorts them stably by place, so the messages come out as they always have.
+    """
+
+    def __init__(self, spec: GraphSpec, registry: Registry):
+        self.spec = spec
+        self.registry = registry
+        self.errors: list[GraphError] = []
+        self.resolved: dict[str, ResolvedNode] = {}
+
+    def err(self, message: str, *path: Any, key: bool = False, fld: str | None = None) -> None:
+        self.errors.append(GraphError(message, self.spec.where(*path, key=key),
+                                      fld if fld is not None else ".".join(str(p) for p in path)))
+
+    # -- one node ---------------------------------------------------------------------------------
+    def resolve_node(self, nid: str, ns: NodeSpec) -> ResolvedNode | None:
+        """Node ``nid`` with its type, ports and checked values, or None when a step failed for it."""
+        nt = self.node_type(nid, ns)
+        if nt is None:
+            return None
+        params = self.node_params(nid, ns, nt)
+        if params is None:
+            return None
+        ports = self.node_ports(nid, ns, nt, params)
+        if ports is None:
+            return None
+        inputs, outputs = ports
+        constants = self.node_constants(nid, ns, nt, inputs)
+        self.check_wired_ports(nid, ns, inputs)
+        self.fill_unset_inputs(nid, ns, inputs, constants)
+        return ResolvedNode(ns, nt, inputs, outputs, params, constants,
+                            {k: w for k, w in ns.inputs.items() if k in inputs})
+
+    def node_type(self, nid: str, ns: NodeSpec) -> NodeType | None:
         try:
-            nt = registry.get(ns.type)
+            return self.registry.get(ns.type)
         except RegistryError as exc:
-            err(str(exc), "nodes", nid, "type")
-            continue
+            self.err(str(exc), "nodes", nid, "type")
+            return None
+
+    def node_params(self, nid: str, ns: NodeSpec, nt: NodeType) -> dict[str, Any] | None:
+        """The type's params, coerced and checked, defaults filled; None if any is bad or missing."""
         params: dict[str, Any] = {}
         bad_params = False
         for pname, p in nt.params.items():
@@ -276,104 +324,121 @@ def resolve(spec: GraphSpec, registry: Registry) -> list[ResolvedNode]:
                 try:
                     params[pname] = _check_param(p, ns.params[pname])
                 except ValueError as exc:
-                    err(f"node {nid!r} ({ns.type}): param {pname!r}: {exc}", "nodes", nid, "params", pname)
+                    self.err(f"node {nid!r} ({ns.type}): param {pname!r}: {exc}", "nodes", nid, "params", pname)
                     bad_params = True
             elif p.required:
-                err(f"node {nid!r} ({ns.type}): missing required param {pname!r}", "nodes", nid,
-                    fld=f"nodes.{nid}.params")
+                self.err(f"node {nid!r} ({ns.type}): missing required param {pname!r}", "nodes", nid,
+                         fld=f"nodes.{nid}.params")
                 bad_params = True
             else:
                 params[pname] = p.default
-        if bad_params:
-            continue
+        return None if bad_params else params
+
+    def node_ports(self, nid: str, ns: NodeSpec, nt: NodeType, params: dict[str, Any]
+                   ) -> tuple[dict[str, Input], dict[str, Output]] | None:
+        """The node's actual ports for its params; None (and an error at the param at fault) if they fail."""
         try:
-            inputs, outputs = nt.ports(params)
+            return nt.ports(params)
         except FlowgraphError as exc:
             # point at the param whose text is at fault (and into it, for a formula)
             bad = next((k for k in nt.params if k in ns.params and isinstance(ns.params[k], str)
                         and getattr(exc, "source", None) == ns.params[k]), None)
             bad = bad or next((k for k in nt.params if k in ns.params), None)
             path = ("nodes", nid, "params", bad) if bad else ("nodes", nid)
-            where = spec.where(*path)
-            if bad and isinstance(exc, ExpressionError) and spec.source is not None:
-                where = spec.source.inside(path, exc.offset)
-            errors.append(GraphError(f"node {nid!r} ({ns.type}): {exc}", where, ".".join(path)))
-            continue
+            where = self.spec.where(*path)
+            if bad and isinstance(exc, ExpressionError) and self.spec.source is not None:
+                where = self.spec.source.inside(path, exc.offset)
+            self.errors.append(GraphError(f"node {nid!r} ({ns.type}): {exc}", where, ".".join(path)))
+            return None
+
+    def node_constants(self, nid: str, ns: NodeSpec, nt: NodeType, inputs: dict[str, Input]) -> dict[str, Any]:
+        """Values given in ``params`` for unwired inputs, coerced; unknown or doubly given keys are errors."""
         constants: dict[str, Any] = {}
         for key, value in ns.params.items():
             if key in nt.params:
                 continue
             if key not in inputs:
                 known = list(nt.params) + list(inputs)
-                err(f"node {nid!r} ({ns.type}) has no param or input {key!r} "
-                    f"(expected one of: {_choices(known)}){_hint(key, known)}",
-                    "nodes", nid, "params", key, key=True)
+                self.err(f"node {nid!r} ({ns.type}) has no param or input {key!r} "
+                         f"(expected one of: {_choices(known)}){_hint(key, known)}",
+                         "nodes", nid, "params", key, key=True)
                 continue
             if key in ns.inputs:
-                err(f"node {nid!r}: input {key!r} is both given a value in params and wired in 'in'",
-                    "nodes", nid, "params", key, key=True)
+                self.err(f"node {nid!r}: input {key!r} is both given a value in params and wired in 'in'",
+                         "nodes", nid, "params", key, key=True)
                 continue
             try:
                 constants[key] = inputs[key].port_type.coerce(value)
             except ValueError as exc:
-                err(f"node {nid!r} ({ns.type}): input {key!r}: {exc}", "nodes", nid, "params", key)
+                self.err(f"node {nid!r} ({ns.type}): input {key!r}: {exc}", "nodes", nid, "params", key)
+        return constants
+
+    def check_wired_ports(self, nid: str, ns: NodeSpec, inputs: dict[str, Input]) -> None:
+        """Every port wired in ``in`` is an input of the node."""
         for port in ns.inputs:
             if port not in inputs:
-                err(f"node {nid!r} ({ns.type}) has no input {port!r} (expected one of: "
-                    f"{_choices(inputs)}){_hint(port, inputs)}", "nodes", nid, "in", port, key=True)
+                self.err(f"node {nid!r} ({ns.type}) has no input {port!r} (expected one of: "
+                         f"{_choices(inputs)}){_hint(port, inputs)}", "nodes", nid, "in", port, key=True)
+
+    def fill_unset_inputs(self, nid: str, ns: NodeSpec, inputs: dict[str, Input], constants: dict[str, Any]) -> None:
+        """Inputs neither wired nor given: their default into ``constants``, or an error if required."""
         for port, inp in inputs.items():
             if port in ns.inputs or port in constants or port in ns.params:
                 continue
             if inp.required:
-                err(f"node {nid!r} ({ns.type}): missing required input {port!r} ({inp.port_type}); "
-                    f"wire it in 'in' or give a value in 'params'", "nodes", nid, fld=f"nodes.{nid}.in.{port}")
+                self.err(f"node {nid!r} ({ns.type}): missing required input {port!r} ({inp.port_type}); "
+                         f"wire it in 'in' or give a value in 'params'", "nodes", nid, fld=f"nodes.{nid}.in.{port}")
             else:
                 # a fresh copy of a mutable default, so that nodes never share one list
                 default = inp.default
                 constants[port] = copy.copy(default) if isinstance(default, (list, dict)) else default
-        resolved[nid] = ResolvedNode(ns, nt, inputs, outputs, params, constants,
-                                     {k: w for k, w in ns.inputs.items() if k in inputs})
 
-    # wires: targets exist, types fit, delayed initial values fit
-    for nid, rn in resolved.items():
-        for port, w in list(rn.wires.items()):
-            path = ("nodes", nid, "in", port)
-            src = resolved.get(w.node)
-            if src is None:
-                if w.node in spec.nodes:
-                    del rn.wires[port]   # that node has its own error already
+    # -- between nodes ----------------------------------------------------------------------------
+    def check_wires(self) -> None:
+        """Wires: their source node and output exist, types fit, delayed initial values fit.
+
+        A wire that cannot be followed is dropped from its node (after its error, if it has one
+        of its own), so the order is computed over the wires that exist.
+        """
+        spec, resolved = self.spec, self.resolved
+        for nid, rn in resolved.items():
+            for port, w in list(rn.wires.items()):
+                path = ("nodes", nid, "in", port)
+                src = resolved.get(w.node)
+                if src is None:
+                    if w.node in spec.nodes:
+                        del rn.wires[port]   # that node has its own error already
+                        continue
+                    self.err(f"node {nid!r} input {port!r}: wire from unknown node {w.node!r}"
+                             f"{_hint(w.node, spec.nodes)}", *path)
+                    del rn.wires[port]
                     continue
-                err(f"node {nid!r} input {port!r}: wire from unknown node {w.node!r}"
-                    f"{_hint(w.node, spec.nodes)}", *path)
-                del rn.wires[port]
-                continue
-            if w.port not in src.outputs:
-                err(f"node {nid!r} input {port!r}: node {w.node!r} ({src.spec.type}) has no output "
-                    f"{w.port!r} (it has: {_choices(src.outputs)}){_hint(w.port, src.outputs)}", *path)
-                del rn.wires[port]
-                continue
-            want, got = rn.inputs[port].port_type, src.outputs[w.port].port_type
-            if not want.accepts(got):
-                err(f"node {nid!r} input {port!r} expects {want}, but {w.node}.{w.port} gives {got}", *path)
-            if w.delay and w.initial is not None:
-                try:
-                    rn.wires[port] = Wire(w.node, w.port, w.delay, want.coerce(w.initial))
-                except ValueError as exc:
-                    err(f"node {nid!r} input {port!r}: initial value: {exc}", *path, "initial")
+                if w.port not in src.outputs:
+                    self.err(f"node {nid!r} input {port!r}: node {w.node!r} ({src.spec.type}) has no output "
+                             f"{w.port!r} (it has: {_choices(src.outputs)}){_hint(w.port, src.outputs)}", *path)
+                    del rn.wires[port]
+                    continue
+                want, got = rn.inputs[port].port_type, src.outputs[w.port].port_type
+                if not want.accepts(got):
+                    self.err(f"node {nid!r} input {port!r} expects {want}, but {w.node}.{w.port} gives {got}",
+                             *path)
+                if w.delay and w.initial is not None:
+                    try:
+                        rn.wires[port] = Wire(w.node, w.port, w.delay, want.coerce(w.initial))
+                    except ValueError as exc:
+                        self.err(f"node {nid!r} input {port!r}: initial value: {exc}", *path, "initial")
 
-    for name, w in spec.outputs.items():
-        src = resolved.get(w.node)
-        if src is None:
-            if w.node not in spec.nodes:
-                err(f"output {name!r}: unknown node {w.node!r}{_hint(w.node, spec.nodes)}", "outputs", name)
-        elif w.port not in src.outputs:
-            err(f"output {name!r}: node {w.node!r} ({src.spec.type}) has no output {w.port!r} "
-                f"(it has: {_choices(src.outputs)}){_hint(w.port, src.outputs)}", "outputs", name)
-
-    order = _topological_order(spec, resolved, errors)
-    if errors:
-        raise GraphValidationError(sorted(errors, key=lambda e: (e.location.line, e.location.col)))
-    return [resolved[n] for n in order]
+    def check_outputs(self) -> None:
+        """The graph's named outputs point at outputs that exist."""
+        for name, w in self.spec.outputs.items():
+            src = self.resolved.get(w.node)
+            if src is None:
+                if w.node not in self.spec.nodes:
+                    self.err(f"output {name!r}: unknown node {w.node!r}{_hint(w.node, self.spec.nodes)}",
+                             "outputs", name)
+            elif w.port not in src.outputs:
+                self.err(f"output {name!r}: node {w.node!r} ({src.spec.type}) has no output {w.port!r} "
+                         f"(it has: {_choices(src.outputs)}){_hint(w.port, src.outputs)}", "outputs", name)
 
 
 def _check_param(p: Param, value: Any) -> Any:

@@ -1119,3 +1119,155 @@ def test_plugin_commands_dispatch(monkeypatch, capsys):
     assert main(["schema"]) == 0
     with pytest.raises(SystemExit):
         main(["no-such-command"])
+
+
+# ------------------------------------------------------------------ --param-all NAME=VALUE
+KNOB_NODES = '''
+from flowgraph.node import Node, Output, Param
+
+
+class Knob(Node):
+    """A node with an untyped param 'gain' (any YAML value)."""
+    type_name = "knob.any"
+    gain = Param(None)
+    out = Output()
+
+    def compute(self):
+        return self.params["gain"]
+
+
+class FloatKnob(Node):
+    """A node with a float param 'gain'."""
+    type_name = "knob.float"
+    gain = Param(1.0, type=float)
+    out = Output(float)
+
+    def compute(self):
+        return self.params["gain"]
+'''
+
+
+@pytest.fixture
+def knobs(tmp_path) -> tuple[str, str]:
+    """(graph file, --nodes file): a node with an untyped 'gain' param and a node without one."""
+    nodes = write(tmp_path / "knob_nodes.py", KNOB_NODES)
+    graph = write(tmp_path / "knobs.yaml", """
+        flowgraph: 1
+        nodes:
+          k: {type: knob.any, params: {gain: 0}}
+          c: {type: core.value, params: {value: 1}}
+        outputs: {any: k.out, other: c.value}
+    """)
+    return str(graph), str(nodes)
+
+
+@pytest.fixture
+def typed_knobs(knobs, tmp_path) -> tuple[str, str]:
+    """Like ``knobs``, with a float-typed 'gain' node too (output ``typed``)."""
+    graph = write(tmp_path / "typed_knobs.yaml", """
+        flowgraph: 1
+        nodes:
+          k: {type: knob.any, params: {gain: 0}}
+          f: {type: knob.float}
+          c: {type: core.value, params: {value: 1}}
+        outputs: {any: k.out, typed: f.out, other: c.value}
+    """)
+    return str(graph), knobs[1]
+
+
+def run_knobs(capsys, knobs, *flags: str) -> tuple[int, dict, str]:
+    graph, nodes = knobs
+    rc, out, err = cli(capsys, "run", graph, "--nodes", nodes, "--json", *flags)
+    return rc, (json.loads(out)["outputs"] if rc == 0 else {}), err
+
+
+@pytest.mark.parametrize("text, value", [
+    ("3", 3), ("0.5", 0.5), ("-1.5e-3", -0.0015), ("true", True), ("null", None), ("[1, 2]", [1, 2]), ("{a: 1}", {"a": 1}),
+    ("text", "text"), ("'3'", "3"), ("/dev/ttyACM0", "/dev/ttyACM0"), ("", ""), ("[1,", "[1,"),
+])
+def test_param_all_values_are_read_as_yaml(capsys, knobs, text, value):
+    rc, outputs, err = run_knobs(capsys, knobs, "--param-all", f"gain={text}")
+    assert rc == 0, err
+    assert outputs["any"] == value and type(outputs["any"]) is type(value)
+    assert outputs["other"] == 1                                    # a node without the param is untouched
+
+
+def test_param_all_sets_every_node_that_has_the_param_coerced_to_its_type(capsys, typed_knobs):
+    rc, outputs, err = run_knobs(capsys, typed_knobs, "--param-all", "gain=2")
+    assert rc == 0, err
+    assert outputs == {"any": 2, "typed": 2.0, "other": 1}
+    assert type(outputs["typed"]) is float
+
+
+def test_param_all_of_the_wrong_type_is_a_load_error_naming_the_node_and_param(capsys, typed_knobs):
+    rc, _, err = run_knobs(capsys, typed_knobs, "--param-all", "gain=loud")
+    assert rc == 2
+    assert "node 'f' (knob.float): param 'gain'" in err and "node 'k'" not in err
+
+
+def test_param_all_no_node_has_the_param_is_an_error_naming_the_flag(capsys, knobs):
+    graph, _ = knobs
+    rc, _, err = run_knobs(capsys, knobs, "--param-all", "volume=11")
+    assert rc == 2
+    assert err == f"error: --param-all volume=11: no node in {graph} has a 'volume' param\n"
+
+
+@pytest.mark.parametrize("item", ["x", "=3", "1x=3", "a.b=3", "two words=1", ""])
+def test_param_all_bad_syntax_is_a_usage_error(capsys, knobs, item):
+    rc, _, err = run_knobs(capsys, knobs, "--param-all", item)
+    assert rc == 2
+    assert err == f"error: --param-all {item!r}: expected NAME=VALUE\n"
+
+
+def test_param_all_without_a_value_is_argparses_usage_error(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["run", HELLO, "--param-all"])
+    assert exc.value.code == 2
+    assert "--param-all: expected one argument" in capsys.readouterr().err
+
+
+def test_param_all_repeated_applies_in_order(capsys, typed_knobs):
+    rc, outputs, err = run_knobs(capsys, typed_knobs, "--param-all", "gain=1", "--param-all", "gain=2.5",
+                                 "--param-all", "gain=3")
+    assert rc == 0, err
+    assert outputs["any"] == 3 and outputs["typed"] == 3.0
+    rc, outputs, err = run_knobs(capsys, typed_knobs, "--param-all", "gain=3", "--param-all", "gain=2.5")
+    assert rc == 0, err
+    assert outputs["any"] == 2.5 and outputs["typed"] == 2.5
+    # a bad item is reported even when a good one follows: nothing runs
+    rc, _, err = run_knobs(capsys, typed_knobs, "--param-all", "gain", "--param-all", "gain=3")
+    assert rc == 2 and "expected NAME=VALUE" in err
+
+
+def test_set_applies_after_param_all(capsys, typed_knobs):
+    # --param-all edits the file's params before the graph is built; --set then changes one node
+    rc, outputs, err = run_knobs(capsys, typed_knobs, "--set", "k.gain=5", "--param-all", "gain=1")
+    assert rc == 0, err
+    assert outputs["any"] == 5 and outputs["typed"] == 1.0
+
+
+def test_plugin_flags_are_param_all_shorthands_applied_in_command_line_order(capsys, knobs, monkeypatch):
+    import flowgraph.cli as cli_module
+
+    monkeypatch.setattr(cli_module, "plugin_options",
+                        lambda: [cli_module.ParamOption("--gain", "gain", "G", "set every gain")])
+    rc, outputs, err = run_knobs(capsys, knobs, "--gain", "7", "--param-all", "gain=1")
+    assert rc == 0, err
+    assert outputs["any"] == 1                                       # the later flag wins
+    rc, outputs, err = run_knobs(capsys, knobs, "--param-all", "gain=1", "--gain", "7")
+    assert rc == 0, err
+    assert outputs["any"] == "7"                                     # a plugin flag's value is passed as written
+    rc, _, err = cli(capsys, "run", HELLO, "--gain", "7")
+    assert rc == 2 and err == f"error: --gain 7: no node in {HELLO} has a 'gain' param\n"
+    with pytest.raises(SystemExit):
+        main(["run", "--help"])
+    assert "--gain G" in capsys.readouterr().out
+
+
+def test_param_all_reaches_the_installed_run_options():
+    # the node library's live plugin contributes --device through the entry point group
+    from flowgraph.cli import OPTION_GROUP, ParamOption, plugin_options
+
+    assert OPTION_GROUP == "flowgraph.run_options"
+    options = {opt.flag: opt for opt in plugin_options()}
+    assert isinstance(options.get("--device"), ParamOption) and options["--device"].param == "device"

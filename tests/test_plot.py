@@ -1,4 +1,4 @@
-"""Tests of the figure nodes (nodes/plot.py): layouts checked on the Figure objects, files on disk, nodes in graphs."""
+"""Tests of the figure nodes (nodes/plot/): layouts checked on the Figure objects, files on disk, nodes in graphs."""
 from __future__ import annotations
 
 import os
@@ -13,9 +13,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from flowgraph_nodes.plot import figures as plot
-from flowgraph_nodes.plot.figures import (ALPHA_LABEL, BETA_LABEL, regular_grid, sample_layout, save_figure, strain_figure,
-                        workspace_figure)
+from flowgraph_nodes.plot import nodes as plot
+from flowgraph_nodes.plot.output import new_figure, save_figure
+from flowgraph_nodes.plot.strain import ALPHA_LABEL, BETA_LABEL, regular_grid, sample_layout, strain_figure
+from flowgraph_nodes.plot.workspace import workspace_figure
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -54,7 +55,7 @@ def panels(fig):
 def test_importing_the_module_loads_neither_matplotlib_nor_pyplot():
     code = textwrap.dedent("""
         import sys
-        import flowgraph_nodes.plot.figures as plot
+        import flowgraph_nodes.plot.nodes as plot
         print('matplotlib' in sys.modules, 'matplotlib.pyplot' in sys.modules)
         fig = plot.strain_figure([0, 10, 0, 10], [0, 0, 5, 5], [[0.0], [0.1], [-0.1], [0.2]], ['L1'])
         fig.canvas.draw()
@@ -347,7 +348,7 @@ def _recorder(monkeypatch, draw: bool) -> list:
     def record(alpha, beta, strains, labels, **kw):
         calls.append((np.array(alpha), np.array(beta), np.array(strains), list(labels)))
         # a blank figure renders in milliseconds: the tests that count writes need no real plot
-        return original(alpha, beta, strains, labels, **kw) if draw else plot._new_figure(2.0, 1.5)
+        return original(alpha, beta, strains, labels, **kw) if draw else new_figure(2.0, 1.5)
 
     monkeypatch.setattr(plot, "strain_figure", record)
     return calls
@@ -648,7 +649,7 @@ def test_live_mode_in_the_background_never_holds_up_a_tick(load, tmp_path, monke
     and at close the last figure, with every sample, is on disk."""
     import time as _time
 
-    import flowgraph_nodes.plot.figures as plot
+    import flowgraph_nodes.plot.nodes as plot
 
     drawn = []
     real = plot.strain_figure
@@ -669,7 +670,7 @@ def test_live_mode_in_the_background_never_holds_up_a_tick(load, tmp_path, monke
 
 
 def test_live_mode_background_failure_is_reported_on_the_node(load, tmp_path, monkeypatch):
-    import flowgraph_nodes.plot.figures as plot
+    import flowgraph_nodes.plot.nodes as plot
 
     def broken(*args, **kw):
         raise OSError("disk full")
@@ -685,3 +686,32 @@ def test_live_mode_background_failure_is_reported_on_the_node(load, tmp_path, mo
         if g.status("p").state == "error":
             break
     assert g.status("p").state == "error" and "disk full" in g.status("p").message
+
+
+def test_live_mode_background_warnings_land_on_the_plot_node_only(load, tmp_path, monkeypatch):
+    """flowgraph.warn in the worker thread (no running node there) is reported by plot.strain itself,
+    at its next compute and at close, never on the nodes that happen to run meanwhile."""
+    import time as _time
+
+    import flowgraph
+    import flowgraph_nodes.plot.nodes as plot
+
+    def warning_figure(a, b, s, names, **kw):
+        flowgraph.warn(f"drawn in the worker from {len(a)} samples")
+        return new_figure(2.0, 1.5)
+
+    monkeypatch.setattr(plot, "strain_figure", warning_figure)
+    g = load(live_graph(tmp_path / "bg", extra=", background: true"))
+    seen = []
+    for _ in range(100):
+        g.run(ticks=1, dt=0.1)
+        assert all(not g.status(n).warnings for n in ("t", "a", "b", "s")), g.problems
+        assert g.status("p").state == "ok", g.status("p").message
+        seen += g.status("p").warnings
+        if seen:
+            break
+        _time.sleep(0.05)
+    assert seen and all(w.startswith("drawn in the worker from ") for w in seen)
+    g.close()
+    assert g.status("p").warnings[-1] == f"drawn in the worker from {g.get('p.samples')} samples"
+    assert all(not g.status(n).warnings for n in ("t", "a", "b", "s"))
