@@ -9,38 +9,37 @@ tilt swept once around the axis in 2 s at 50 Hz (100 targets, each about
 solution: once as positions of the end plate's centre (every one reached to 10 um), once as
 orientations (yaw, pitch; reached to 0.05 deg, the state's mean tendon command held).
 
-Measured in the same run (BLAS on one thread, the kernels compiled first; each
-figure the median over the targets, best of 3 sweeps):
+Measured in the same run (the kernels compiled first; BLAS on one thread during each
+IK call, as the library scopes it itself; each figure the median over the targets,
+best of 3 sweeps):
 
 * **ours**: analytic Jacobian (implicit function theorem) and the
   predictor-corrector warm start of the equilibria;
 * **baseline A**: the same, with a finite-difference Jacobian (one more
   equilibrium solve per tendon per iteration), what a black-box IK around a
   physics solver does;
-* **baseline B**: ours, but every target solved cold (a new solver from the
-  form-found pose), what a stateless IK call costs.
+* **baseline B**: ours, but every target solved cold (a new solver, starting
+  from the robot's neutral equilibrium as every solver of a robot from
+  ``kinematics.robot`` does), what a stateless IK call costs.
 
 Target: one warm-started target within 20 ms (so the live loop can run it every
 tick at 50 Hz).
 """
 from __future__ import annotations
 
-import os
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
 
-for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ[_v] = "1"
-
-import argparse  # noqa: E402
-import math  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-import numpy as np  # noqa: E402
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from flowgraph_nodes.robot.model import RobotSolver, TendonRobot, inverse  # noqa: E402
+from flowgraph_nodes.robot.equilibrium import RobotSolver, equilibrate  # noqa: E402
+from flowgraph_nodes.robot.ik import inverse  # noqa: E402
+from flowgraph_nodes.robot.model import TendonRobot  # noqa: E402
 from flowgraph_nodes.structure.formfinding import adaptive_force_density  # noqa: E402
 from flowgraph_nodes.structure.tensegrity import spine  # noqa: E402
 
@@ -101,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     count, runs = (25, 1) if a.quick else (100, 3)
     structure = adaptive_force_density(spine(3, 3), prestress=1.0).structure
-    robot = TendonRobot.build(structure, pretension=0.005, travel=(-0.03, 0.03))
+    robot = equilibrate(TendonRobot.build(structure, pretension=0.005, travel=(-0.03, 0.03)))   # as kinematics.robot
     pts = targets(robot, count)
     cone = np.radians(12) * np.column_stack([np.cos(2 * np.pi * np.arange(count) / count),
                                              np.sin(2 * np.pi * np.arange(count) / count)])

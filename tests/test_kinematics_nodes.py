@@ -1,6 +1,6 @@
 """The physics-based kinematics and analysis nodes in graphs: what they compute is checked against the
-model run directly (flowgraph_nodes.robot.model) and against the definitions (theta = dL / r, steps per revolution);
-bad input stays on the node and names the port."""
+model run directly (flowgraph_nodes.robot.equilibrium and .ik) and against the definitions (theta = dL / r,
+steps per revolution); bad input stays on the node and names the port."""
 from __future__ import annotations
 
 import csv
@@ -13,7 +13,9 @@ import pytest
 
 import flowgraph
 from flowgraph_nodes.core.progress import Progress
-from flowgraph_nodes.robot.model import RobotSolver, TendonRobot, inverse
+from flowgraph_nodes.robot.equilibrium import RobotSolver
+from flowgraph_nodes.robot.ik import inverse
+from flowgraph_nodes.robot.model import TendonRobot
 from flowgraph_nodes.structure.formfinding import adaptive_force_density
 from flowgraph_nodes.structure.tensegrity import spine
 

@@ -1,7 +1,7 @@
-"""The physical robot model (flowgraph_nodes.robot.model) and the analysis nodes, against independent ground truth:
-finite differences of full nonlinear solves, the n-fold symmetry of the spine, the linear response to an
-actual load, the definition of an equilibrium, and targets known reachable because a command within the
-limits produced them."""
+"""The physical robot model (flowgraph_nodes.robot.model, .equilibrium, .ik) and the analysis nodes, against
+independent ground truth: finite differences of full nonlinear solves, the n-fold symmetry of the spine, the
+linear response to an actual load, the definition of an equilibrium, and targets known reachable because a
+command within the limits produced them."""
 from __future__ import annotations
 
 import math
@@ -9,9 +9,11 @@ import math
 import numpy as np
 import pytest
 
-from flowgraph_nodes.solver.relax import Load
-from flowgraph_nodes.robot.model import RobotSolver, TendonRobot, inverse, newell_normal
+from flowgraph_nodes.solver import Load
 from flowgraph_nodes.robot.analysis import sample_workspace, stiffness_report, strain_sweep
+from flowgraph_nodes.robot.equilibrium import RobotSolver
+from flowgraph_nodes.robot.ik import inverse
+from flowgraph_nodes.robot.model import TendonRobot, newell_normal
 from flowgraph_nodes.structure.formfinding import adaptive_force_density
 from flowgraph_nodes.structure.tensegrity import spine
 

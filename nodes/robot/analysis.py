@@ -3,7 +3,10 @@
 All of them take a :class:`~flowgraph_nodes.robot.model.TendonRobot` (from ``kinematics.robot``)
 and solve its equilibria with the static solver (see :mod:`flowgraph_nodes.robot.model` for the
 conventions: dL from the form-found rest lengths, the base frame, yaw alpha and
-pitch beta).  Angles at the ports are in degrees.
+pitch beta).  Angles at the ports are in degrees.  Each node keeps its own warm-started
+solver (a :class:`~flowgraph_nodes.robot.equilibrium.SolverCache` made in ``setup()``), and each
+sweep or report runs with one BLAS thread (its matrices are small; see
+:func:`~flowgraph_nodes.solver.single_threaded_blas`).
 
 * ``analysis.strain_sweep``: a grid of configurations (alpha, beta); each is
   solved (simulated IK to that orientation, or the constant-curvature command
@@ -40,7 +43,10 @@ import numpy as np
 from flowgraph.node import Input, Node, Output, Param
 
 from ..core.progress import Progress
-from .model import RobotSolver, RobotState, TendonRobot, inverse, solver_for
+from ..solver import single_threaded_blas
+from .equilibrium import RobotSolver, RobotState, SolverCache
+from .ik import inverse
+from .model import TendonRobot
 
 __all__ = ["StiffnessReport", "Workspace", "stiffness_report", "sample_workspace", "strain_sweep"]
 
@@ -87,30 +93,35 @@ class SweepResult:
     angle_error: np.ndarray    # (K,) deg
 
 
+def _member_columns(robot: TendonRobot, members: str) -> tuple[np.ndarray, np.ndarray | None, list[str]]:
+    """(member indices, averaging matrix or None, column labels) of the members a sweep records."""
+    st = robot.structure
+    groups = None
+    if members in ("cables", "groups"):
+        sel = np.flatnonzero(robot.cable_mask())
+    elif members == "all":
+        sel = np.arange(len(st.members))
+    elif members == "none":
+        sel = np.zeros(0, np.int64)
+    else:
+        raise ValueError(f"param 'members': expected 'cables', 'groups', 'all' or 'none', got {members!r}")
+    if members == "groups":
+        gnames = sorted({st.groups[i] for i in sel}, key=[st.groups[i] for i in sel].index)
+        # (members x groups) averaging matrix: each group's mean strain
+        groups = np.array([[st.groups[i] == g for g in gnames] for i in sel], float)
+        groups /= groups.sum(0)
+        return sel, groups, gnames
+    names = st.member_names()
+    return sel, None, [f"{st.groups[i]} {names[i]}" for i in sel]
+
+
 def strain_sweep(solver: RobotSolver, alpha: np.ndarray, beta: np.ndarray, *, method: str = "ik",
                  members: str = "cables", progress: Progress | None = None, tendon_radius: float | None = None,
                  **ik: Any) -> SweepResult:
     """Solve every (alpha, beta) of the grid (degrees) and record tendon and member strains (eps = dL / L)."""
     robot = solver.robot
-    st = robot.structure
-    names = st.member_names()
     t = robot.tendon_count
-    groups = None
-    if members == "cables":
-        sel = np.flatnonzero(robot.cable_mask())
-    elif members == "all":
-        sel = np.arange(len(st.members))
-    elif members == "groups":
-        sel = np.flatnonzero(robot.cable_mask())
-        gnames = sorted({st.groups[i] for i in sel}, key=[st.groups[i] for i in sel].index)
-        # (members x groups) averaging matrix: each group's mean strain
-        groups = np.array([[st.groups[i] == g for g in gnames] for i in sel], float)
-        groups /= groups.sum(0)
-    elif members == "none":
-        sel = np.zeros(0, np.int64)
-    else:
-        raise ValueError(f"param 'members': expected 'cables', 'groups', 'all' or 'none', got {members!r}")
-    member_labels = gnames if groups is not None else [f"{st.groups[i]} {names[i]}" for i in sel]
+    sel, groups, member_labels = _member_columns(robot, members)
     labels = [f"L{i + 1}" for i in range(t)] + list(member_labels)
     A, B = np.meshgrid(alpha, beta, indexing="ij")
     A[1::2] = A[1::2, ::-1]                 # serpentine: each row starts next to where the last ended
@@ -127,24 +138,25 @@ def strain_sweep(solver: RobotSolver, alpha: np.ndarray, beta: np.ndarray, *, me
     elif method != "ik":
         raise ValueError(f"param 'method': expected 'ik' or 'constant_curvature', got {method!r}")
     start = None
-    for k in range(K):
-        ar, br = math.radians(a[k]), math.radians(b[k])
-        if method == "ik":
-            r = inverse(solver, angles=[ar, br], start=start, **ik)
-            state, ok[k], u = r.state, r.reachable, r.dL
-            start = u
-        else:
-            want = robot.neutral - d * (ar * np.cos(sig) + br * np.sin(sig))
-            u = np.clip(want, *robot.travel)
-            state = solver.solve(u)
-            ok[k] = state.converged and not robot.travel_violation(want)
-        err[k] = math.degrees(math.hypot(state.pose.alpha - ar, state.pose.beta - br))
-        dls[k] = u
-        out[k, :t] = state.tendon_strains
-        ms = state.member_strains[sel]
-        out[k, t:] = ms @ groups if groups is not None else ms
-        if progress is not None:
-            progress.update()
+    with single_threaded_blas():
+        for k in range(K):
+            ar, br = math.radians(a[k]), math.radians(b[k])
+            if method == "ik":
+                r = inverse(solver, angles=[ar, br], start=start, **ik)
+                state, ok[k], u = r.state, r.reachable, r.dL
+                start = u
+            else:
+                want = robot.neutral - d * (ar * np.cos(sig) + br * np.sin(sig))
+                u = np.clip(want, *robot.travel)
+                state = solver.solve(u)
+                ok[k] = state.converged and not robot.travel_violation(want)
+            err[k] = math.degrees(math.hypot(state.pose.alpha - ar, state.pose.beta - br))
+            dls[k] = u
+            out[k, :t] = state.tendon_strains
+            ms = state.member_strains[sel]
+            out[k, t:] = ms @ groups if groups is not None else ms
+            if progress is not None:
+                progress.update()
     return SweepResult(alpha=a, beta=b, strains=out, labels=labels, dL=dls, reachable=ok, angle_error=err)
 
 
@@ -172,10 +184,13 @@ class StrainSweep(Node):
     file = Output(type=str, doc="absolute path of the CSV ('' if none)")
     summary = Output(type=str, doc="range of each tendon's strain, and how many were reachable")
 
+    def setup(self) -> None:
+        self.solvers = SolverCache()
+
     def compute(self, robot: TendonRobot) -> dict[str, Any]:
         p = self.params
         a, b = _grid(p["alpha_range"], "alpha_range"), _grid(p["beta_range"], "beta_range")
-        solver = solver_for(self, robot)
+        solver = self.solvers.get(robot)
         enabled = {"auto": None, "on": True, "off": False}[p["progress"]]
         with Progress(len(a) * len(b), f"{self.id or 'strain_sweep'}", enabled=enabled) as bar:
             res = strain_sweep(solver, a, b, method=p["method"], members=p["members"], progress=bar,
@@ -244,17 +259,19 @@ class StiffnessReport:
 
 def stiffness_report(solver: RobotSolver, state: RobotState, modes: int = 6, name: str = "") -> StiffnessReport:
     """Eigen-analysis of the tangent stiffness at ``state`` and the end plate compliance."""
-    K, free = solver.stiffness(state)
-    Kd = K.toarray()
-    scale = max(float(np.abs(Kd).max()), 1e-300)
-    asym = float(np.abs(Kd - Kd.T).max()) / scale
-    w, V = np.linalg.eigh(0.5 * (Kd + Kd.T))          # small (3N <= a few thousand): dense is exact and fast
+    with single_threaded_blas():
+        K, free = solver.stiffness(state)
+        Kd = K.toarray()
+        scale = max(float(np.abs(Kd).max()), 1e-300)
+        asym = float(np.abs(Kd - Kd.T).max()) / scale
+        w, V = np.linalg.eigh(0.5 * (Kd + Kd.T))      # small (3N <= a few thousand): dense is exact and fast
+        compliance = solver.compliance(state)
     k = min(modes, len(w))
     n = state.points.shape[0]
     full = np.zeros((k, 3 * n))
     full[:, free] = V[:, :k].T
     return StiffnessReport(name=name, pretension=solver.robot.pretension, matrix=K, free=free, eigenvalues=w,
-                           modes=full.reshape(k, n, 3), compliance=solver.compliance(state), asymmetry=asym,
+                           modes=full.reshape(k, n, 3), compliance=compliance, asymmetry=asym,
                            tendon_tensions=state.tendon_tensions.copy())
 
 
@@ -275,8 +292,11 @@ class Stiffness(Node):
     stable = Output(type=bool, doc="positive definite: a stable equilibrium")
     text = Output(type=str, doc="a readable report")
 
+    def setup(self) -> None:
+        self.solvers = SolverCache()
+
     def compute(self, robot: TendonRobot, dL: Any) -> dict[str, Any]:
-        solver = solver_for(self, robot)
+        solver = self.solvers.get(robot)
         command = robot.command_or_neutral(dL)
         state = solver.solve(command)
         if not state.converged:
@@ -351,27 +371,28 @@ def sample_workspace(solver: RobotSolver, *, directions: int = 24, steps: int = 
     lo, hi = robot.travel
     sig = robot.anchors[0]
     p0 = robot.neutral
-    neutral = solver.solve(p0)
-    tips, tilts, cmds = [neutral.pose.position], [math.degrees(neutral.pose.tilt)], [p0]
-    rejected = 0
-    for j in range(directions):
-        psi = 2 * math.pi * j / directions
-        c = -np.cos(psi - sig)                      # dL per metre of pull magnitude
-        # largest magnitude keeping every tendon within its travel
-        with np.errstate(divide="ignore"):
-            lim = np.where(c < 0, (lo - p0) / c, np.where(c > 0, (hi - p0) / c, np.inf))
-        mmax = float(lim.min())
-        solver.solve(p0)                            # each ray starts from the neutral pose
-        for m in np.linspace(mmax / steps, mmax, steps):
-            st = solver.solve(p0 + m * c)
-            if st.max_cable_strain > robot.strain_limit or not st.converged:
-                rejected += steps - int(round(m / mmax * steps)) + 1
-                break
-            tips.append(st.pose.position)
-            tilts.append(math.degrees(st.pose.tilt))
-            cmds.append(p0 + m * c)
-            if progress is not None:
-                progress.update()
+    with single_threaded_blas():
+        neutral = solver.solve(p0)
+        tips, tilts, cmds = [neutral.pose.position], [math.degrees(neutral.pose.tilt)], [p0]
+        rejected = 0
+        for j in range(directions):
+            psi = 2 * math.pi * j / directions
+            c = -np.cos(psi - sig)                      # dL per metre of pull magnitude
+            # largest magnitude keeping every tendon within its travel
+            with np.errstate(divide="ignore"):
+                lim = np.where(c < 0, (lo - p0) / c, np.where(c > 0, (hi - p0) / c, np.inf))
+            mmax = float(lim.min())
+            solver.solve(p0)                            # each ray starts from the neutral pose
+            for m in np.linspace(mmax / steps, mmax, steps):
+                st = solver.solve(p0 + m * c)
+                if st.max_cable_strain > robot.strain_limit or not st.converged:
+                    rejected += steps - int(round(m / mmax * steps)) + 1
+                    break
+                tips.append(st.pose.position)
+                tilts.append(math.degrees(st.pose.tilt))
+                cmds.append(p0 + m * c)
+                if progress is not None:
+                    progress.update()
     T = np.array(tips)
     return Workspace(name=name, pretension=robot.pretension, tips=T, tilts=np.array(tilts), dL=np.array(cmds),
                      reach=float(np.linalg.norm(T, axis=1).max()), radius=float(np.hypot(T[:, 0], T[:, 1]).max()),
@@ -395,11 +416,14 @@ class WorkspaceNode(Node):
     angle = Output(type=float, unit="deg", doc="largest tilt of the end plate from the primary axis")
     table = Output(type=str, doc="a one-state table (join several with core.format or print them)")
 
+    def setup(self) -> None:
+        self.solvers = SolverCache()
+
     def compute(self, robot: TendonRobot) -> dict[str, Any]:
         p = self.params
         if p["directions"] < 1 or p["steps"] < 1:
             raise ValueError("params 'directions' and 'steps' must be >= 1")
-        solver = solver_for(self, robot)
+        solver = self.solvers.get(robot)
         enabled = {"auto": None, "on": True, "off": False}[p["progress"]]
         with Progress(p["directions"] * p["steps"], self.id or "workspace", enabled=enabled) as bar:
             ws = sample_workspace(solver, directions=p["directions"], steps=p["steps"], progress=bar,

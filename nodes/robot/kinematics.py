@@ -9,7 +9,10 @@
   (:mod:`flowgraph_nodes.robot.learned`, ``nodes/robot/data/README.md``).
 - ``kinematics.robot``, ``kinematics.forward`` and ``kinematics.simulated_ik``: the physical
   robot (a form-found structure, its tendons, stiffness state and limits; :mod:`flowgraph_nodes.robot.model`),
-  tendon commands to its relaxed pose, and the inverse through the static solver.
+  tendon commands to its relaxed pose (:mod:`flowgraph_nodes.robot.equilibrium`), and the inverse through
+  the static solver (:mod:`flowgraph_nodes.robot.ik`).  The robot is an immutable value that carries its
+  neutral equilibrium; each node that solves it keeps its own warm-started solver (a
+  :class:`~flowgraph_nodes.robot.equilibrium.SolverCache` made in ``setup()``).
 
 Angles at node ports are in degrees (declared on each port); lengths in metres.  Inputs that
 take angles or targets accept one value or a list (a batch), and the outputs then carry the
@@ -26,11 +29,13 @@ import numpy as np
 
 from flowgraph.node import Input, Node, Output, Param
 
-from .curvature import Configuration, ConstantCurvature
-from .learned import DATA_FILE, PolynomialModel, load_training
 from ..solver import Goal
-from .model import RobotSolver, RobotState, TendonRobot, inverse, solver_for
 from ..structure.model import Structure
+from .curvature import Configuration, ConstantCurvature
+from .equilibrium import RobotSolver, RobotState, SolverCache, equilibrate
+from .ik import inverse
+from .learned import DATA_FILE, PolynomialModel, load_training
+from .model import TendonRobot
 
 __all__ = ["ConstantCurvatureNode", "Learned", "RobotNode", "Forward", "SimulatedIK"]
 
@@ -220,9 +225,14 @@ class Learned(Node):
 
 
 # --- physics-based kinematics (robot, forward, simulated_ik) ----------------------------------------
-# The robot model and the solves live in flowgraph_nodes.robot.model; these nodes wrap them (angles in degrees here).
+# The robot value is flowgraph_nodes.robot.model's, its solves flowgraph_nodes.robot.equilibrium's and .ik's;
+# these nodes wrap them (angles in degrees here).
 class RobotNode(Node):
-    """A tendon-driven robot: a form-found structure, its tendons, its stiffness state and its limits."""
+    """A tendon-driven robot: a form-found structure, its tendons, its stiffness state and its limits.
+
+    The robot it outputs carries its neutral equilibrium (solved here, once), where the solver of every
+    node it goes to starts.
+    """
 
     type_name = "kinematics.robot"
     structure = Input(type=Structure, doc="the form-found structure (rest lengths set)")
@@ -252,6 +262,10 @@ class RobotNode(Node):
         robot = TendonRobot.build(structure, goals or None, paths=list(paths) or None, tendons=self.params["tendons"],
                                   EA=EA, pretension=pretension, travel=tuple(tr), strain_limit=strain_limit,
                                   tool_offset=tool_offset, name=self.params["name"])
+        robot = equilibrate(robot)
+        if robot.neutral_points is None:
+            self.warn("the neutral equilibrium did not converge: every solve of this robot starts from the "
+                      "form-found positions")
         names = structure.names
         tp = [[names[int(i)] for i in p] for p in robot.paths]
         summary = "\n".join([f"robot {robot.name or '-'}: {robot.tendon_count} tendons, pretension "
@@ -295,8 +309,11 @@ class Forward(_PoseOutputs):
     robot = Input(type=TendonRobot, doc="the robot (kinematics.robot)")
     dL = Input(None, access="list", unit="m", doc="tendon commands from the form-found rest lengths; default: neutral")
 
+    def setup(self) -> None:
+        self.solvers = SolverCache()
+
     def compute(self, robot: TendonRobot, dL: Any) -> dict[str, Any]:
-        solver = solver_for(self, robot)
+        solver = self.solvers.get(robot)
         command = robot.command_or_neutral(dL)
         why = robot.travel_violation(command)
         if why:
@@ -343,28 +360,28 @@ class SimulatedIK(_PoseOutputs):
 
 
     def setup(self) -> None:
-        self._solver: RobotSolver | None = None
-        self._last: np.ndarray | None = None
+        self.solvers = SolverCache()
+        self._last: tuple[RobotSolver, np.ndarray] | None = None     # the last solution, and whose
 
     def compute(self, robot: TendonRobot, target: Any, alpha: Any, beta: Any) -> dict[str, Any]:
         p = self.params
-        if self._solver is None or self._solver.robot is not robot:
-            self._last = None                            # a new robot: no warm start
-        solver = solver_for(self, robot)
+        solver = self.solvers.get(robot)
+        # warm: from this node's last solution; a new robot (a new solver) starts from its neutral command
+        start = self._last[1] if self._last is not None and self._last[0] is solver else None
         has_target = target is not None and not (isinstance(target, (list, tuple)) and not target)
         if (alpha is None) != (beta is None):
             raise ValueError(f"input '{'beta' if beta is None else 'alpha'}': give both alpha and beta (deg)")
         if not has_target and alpha is None:
             raise ValueError("input 'target': give a target position (m), or alpha and beta (deg)")
         angles = None if alpha is None else [math.radians(float(alpha)), math.radians(float(beta))]
-        res = inverse(solver, position=target if has_target else None, angles=angles, start=self._last,
+        res = inverse(solver, position=target if has_target else None, angles=angles, start=start,
                       position_tolerance=p["position_tolerance"], angle_tolerance=math.radians(p["angle_tolerance"]),
                       max_iterations=p["max_iterations"], damping=p["damping"], jacobian=p["jacobian"])
         if not res.reachable:
             if p["on_unreachable"] == "error":
                 raise ValueError(f"input 'target': {res.message}")
             self.warn(res.message)
-        self._last = res.dL
+        self._last = (solver, res.dL)
         out = _state_outputs(robot, res.state)
         out.update({"dL": res.dL, "bend": res.dL - robot.neutral, "reachable": res.reachable,
                     "error": res.position_error, "angle_error": math.degrees(res.angle_error),
