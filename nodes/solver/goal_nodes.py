@@ -7,6 +7,7 @@ spring ``k = EA / L0``, force ``k (L - L0)`` in newtons, stress force / A.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any, Mapping
 
 import numpy as np
@@ -21,7 +22,9 @@ from .goals.members import Members
 __all__ = ["from_structure", "Merge"]
 
 
-_OVERRIDE_KEYS = ("EA", "prestrain", "rest_length", "area", "active", "tension_only")
+#: override property -> the _MemberProperties field it sets
+_OVERRIDE_KEYS = {"EA": "EA", "prestrain": "prestrain", "rest_length": "rest", "area": "area", "active": "active",
+                  "tension_only": "tension"}
 
 
 @node("goals.from_structure", outputs={
@@ -48,63 +51,77 @@ def from_structure(structure: Structure = Input(doc="the structure to simulate")
     """
     if not isinstance(structure, Structure):
         raise ValueError(f"input 'structure': expected a Structure, got {type(structure).__name__}")
-    b = structure.member_count
-    EA_ = structure.EA.copy()
-    rest = structure.rest_lengths.copy()
-    area = np.full(b, np.nan)
-    prestrain = np.zeros(b)
-    force_prestrain = np.zeros(b, bool)
-    active = np.ones(b, bool)
-    tension = np.array([k != "strut" for k in structure.kinds])
-    if not isinstance(overrides, Mapping):
-        raise ValueError(f"input 'overrides': expected a mapping of group to properties, got {type(overrides).__name__}")
-    kinds, groups, classes = np.array(structure.kinds), np.array(structure.groups), np.array(structure.classes)
-    for level in (kinds, groups, classes):                     # the most specific wins: applied last
-        for key, props in overrides.items():
-            sel = level == str(key)
-            if not sel.any():
-                continue
-            if not isinstance(props, Mapping):
-                raise ValueError(f"input 'overrides': {key}: expected a mapping of properties, got {props!r}")
-            for prop, val in props.items():
-                if prop not in _OVERRIDE_KEYS:
-                    raise ValueError(f"input 'overrides': {key}: unknown property {prop!r} (known: {', '.join(_OVERRIDE_KEYS)})")
-                if prop == "EA":
-                    EA_[sel] = float(val)
-                elif prop == "prestrain":
-                    prestrain[sel] = float(val)
-                    force_prestrain[sel] = True
-                elif prop == "rest_length":
-                    rest[sel] = float(val)
-                elif prop == "area":
-                    area[sel] = float(val)
-                elif prop == "active":
-                    active[sel] = bool(val)
-                elif prop == "tension_only":
-                    tension[sel] = bool(val)
-    known = set(kinds) | set(groups) | set(classes)
-    unknown = [k for k in overrides if str(k) not in known]
-    if unknown:
-        raise ValueError(f"input 'overrides': no group, kind or class named {unknown[0]!r} "
-                         f"(has: {', '.join(sorted(known))})")
-    L = structure.lengths()
-    if np.any(prestrain <= -1):
-        raise ValueError("input 'overrides': prestrain must be > -1")
-    rest = np.where(np.isnan(rest) | force_prestrain, L / (1.0 + prestrain), rest)
-    EA_ = np.where(np.isnan(EA_), EA, EA_)
-    if np.any(np.isnan(EA_) & active):
-        g = sorted({structure.groups[i] for i in np.flatnonzero(np.isnan(EA_) & active)})
-        raise ValueError(f"input 'EA': members of group {', '.join(g)} have no EA: set it in the structure, "
-                         "in 'overrides' or in 'EA'")
-    if np.any(EA_ < 0) or np.any(rest <= 0) or np.any(~np.isfinite(rest)):
-        raise ValueError("input 'overrides': EA must be >= 0 and rest lengths > 0")
-    k = np.where(active, np.nan_to_num(EA_) / rest, 0.0)
-    members = Members(structure.members, np.where(tension, 0.0, rest), rest, k, rest=rest, area=area,
+    props = _MemberProperties.of(structure)
+    props.override(structure, overrides)
+    rest, k = props.rest_and_stiffness(structure, EA)
+    members = Members(structure.members, np.where(props.tension, 0.0, rest), rest, k, rest=rest, area=props.area,
                       kind="structure", labels=structure.member_names(), kinds=structure.kinds)
     fixed = np.flatnonzero(structure.fixed)
     anchors = Anchor(fixed, structure.positions[fixed], anchor_strength)
     return {"goals": [members, anchors], "members": members, "anchors": anchors,
             "points": np.array(structure.positions)}
+
+
+@dataclass
+class _MemberProperties:
+    """Per-member properties of a Structure as goals.from_structure builds them, with its overrides."""
+
+    EA: np.ndarray
+    rest: np.ndarray
+    area: np.ndarray
+    prestrain: np.ndarray
+    force_prestrain: np.ndarray
+    active: np.ndarray
+    tension: np.ndarray
+
+    @classmethod
+    def of(cls, structure: Structure) -> "_MemberProperties":
+        b = structure.member_count
+        return cls(EA=structure.EA.copy(), rest=structure.rest_lengths.copy(), area=np.full(b, np.nan),
+                   prestrain=np.zeros(b), force_prestrain=np.zeros(b, bool), active=np.ones(b, bool),
+                   tension=np.array([k != "strut" for k in structure.kinds]))
+
+    def override(self, structure: Structure, overrides: Any) -> None:
+        """Apply per kind, then group, then class (the most specific wins: applied last)."""
+        if not isinstance(overrides, Mapping):
+            raise ValueError(f"input 'overrides': expected a mapping of group to properties, got {type(overrides).__name__}")
+        levels = (np.array(structure.kinds), np.array(structure.groups), np.array(structure.classes))
+        for level in levels:
+            for key, props in overrides.items():
+                sel = level == str(key)
+                if sel.any():
+                    self._set(key, props, sel)
+        known = set().union(*(set(level) for level in levels))
+        unknown = [k for k in overrides if str(k) not in known]
+        if unknown:
+            raise ValueError(f"input 'overrides': no group, kind or class named {unknown[0]!r} "
+                             f"(has: {', '.join(sorted(known))})")
+
+    def _set(self, key: Any, props: Any, sel: np.ndarray) -> None:
+        if not isinstance(props, Mapping):
+            raise ValueError(f"input 'overrides': {key}: expected a mapping of properties, got {props!r}")
+        for prop, val in props.items():
+            if prop not in _OVERRIDE_KEYS:
+                raise ValueError(f"input 'overrides': {key}: unknown property {prop!r} (known: {', '.join(_OVERRIDE_KEYS)})")
+            if prop == "prestrain":
+                self.force_prestrain[sel] = True
+            field_name = _OVERRIDE_KEYS[prop]
+            getattr(self, field_name)[sel] = bool(val) if field_name in ("active", "tension") else float(val)
+
+    def rest_and_stiffness(self, structure: Structure, EA: float) -> tuple[np.ndarray, np.ndarray]:
+        """Rest lengths (NaN or prestrained: current length / (1 + prestrain)) and stiffness EA / L0 (inactive: 0)."""
+        if np.any(self.prestrain <= -1):
+            raise ValueError("input 'overrides': prestrain must be > -1")
+        L = structure.lengths()
+        rest = np.where(np.isnan(self.rest) | self.force_prestrain, L / (1.0 + self.prestrain), self.rest)
+        ea = np.where(np.isnan(self.EA), EA, self.EA)
+        if np.any(np.isnan(ea) & self.active):
+            g = sorted({structure.groups[i] for i in np.flatnonzero(np.isnan(ea) & self.active)})
+            raise ValueError(f"input 'EA': members of group {', '.join(g)} have no EA: set it in the structure, "
+                             "in 'overrides' or in 'EA'")
+        if np.any(ea < 0) or np.any(rest <= 0) or np.any(~np.isfinite(rest)):
+            raise ValueError("input 'overrides': EA must be >= 0 and rest lengths > 0")
+        return rest, np.where(self.active, np.nan_to_num(ea) / rest, 0.0)
 
 
 class Merge(Node):

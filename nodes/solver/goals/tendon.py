@@ -265,31 +265,7 @@ def tendon(structure: Structure | None = Input(None, type=Structure, doc="names 
     x = ports.positions(points, structure)
     if x is None:
         raise ValueError("inputs 'points' / 'structure': the tendons need positions to measure their lengths")
-    n = len(x)
-    from_structure = not len(paths)
-    if from_structure:
-        if structure is None:
-            raise ValueError("input 'paths': give the tendon paths, or a 'structure' with tendon members")
-        plist, ea_s, rest_s = _structure_tendons(structure)
-        if not plist:
-            raise ValueError("input 'paths': the structure has no tendon members; give the paths")
-    else:
-        raw = list(paths)
-        if raw and (isinstance(raw[0], (str, int, np.integer)) or np.ndim(raw[0]) == 0):
-            raw = [raw]                                    # a single flat path
-        plist = [ports.indices(p, "paths", structure, n) for p in raw]
-        ea_s = rest_s = None
-    t = len(plist)
-    dl = np.asarray(dL, float).reshape(-1)
-    if dl.size == 1:
-        dl = np.full(t, float(dl[0]))
-    if dl.shape != (t,):
-        raise ValueError(f"input 'dL': expected one value or {t} (one per tendon), got {dl.size}")
-    rl = np.asarray(rest_length, float).reshape(-1)
-    if rl.size == 1:
-        rl = np.full(t, float(rl[0]))
-    if rl.shape != (t,):
-        raise ValueError(f"input 'rest_length': expected one value or {t} (one per tendon), got {rl.size}")
+    plist, ea_s, rest_s = _tendon_paths(structure, paths, len(x))
     if prestrain <= -1:
         raise ValueError(f"input 'prestrain': must be > -1, got {prestrain}")
     ptr = np.concatenate([[0], np.cumsum([len(p) for p in plist])]).astype(np.int64)
@@ -297,7 +273,9 @@ def tendon(structure: Structure | None = Input(None, type=Structure, doc="names 
     base = Tendon.path_lengths(x, ptr, flat) / (1.0 + prestrain)
     if rest_s is not None:
         base = np.where(np.isfinite(rest_s), rest_s, base)
-    rest = np.where(np.isnan(rl), base + dl, rl)
+    t = len(plist)
+    rl = _per_tendon(rest_length, "rest_length", t)
+    rest = np.where(np.isnan(rl), base + _per_tendon(dL, "dL", t), rl)
     if np.any(rest <= 0):
         bad = int(np.flatnonzero(rest <= 0)[0])
         raise ValueError(f"input 'dL': tendon {bad} would get a rest length of {rest[bad]:.4g} m (must stay > 0)")
@@ -313,6 +291,32 @@ def tendon(structure: Structure | None = Input(None, type=Structure, doc="names 
         labels = [f"tendon {structure.names[int(p[0])]}-{structure.names[int(p[-1])]}" for p in plist]
     goal = Tendon(plist, rest, ea, area=area, labels=labels)
     return {"goal": goal, "rest_lengths": rest, "paths": [p.tolist() for p in plist]}
+
+
+def _per_tendon(value: Any, port: str, t: int) -> np.ndarray:
+    """One value for every tendon, or one each, as (t,)."""
+    v = np.asarray(value, float).reshape(-1)
+    if v.size == 1:
+        v = np.full(t, float(v[0]))
+    if v.shape != (t,):
+        raise ValueError(f"input '{port}': expected one value or {t} (one per tendon), got {v.size}")
+    return v
+
+
+def _tendon_paths(structure: Structure | None, paths: Any,
+                  n: int) -> tuple[list[np.ndarray], np.ndarray | None, np.ndarray | None]:
+    """The paths given (names or indices), or the structure's tendon members chained; with the structure's EA and rest."""
+    if len(paths):
+        raw = list(paths)
+        if raw and (isinstance(raw[0], (str, int, np.integer)) or np.ndim(raw[0]) == 0):
+            raw = [raw]                                    # a single flat path
+        return [ports.indices(p, "paths", structure, n) for p in raw], None, None
+    if structure is None:
+        raise ValueError("input 'paths': give the tendon paths, or a 'structure' with tendon members")
+    plist, ea_s, rest_s = _structure_tendons(structure)
+    if not plist:
+        raise ValueError("input 'paths': the structure has no tendon members; give the paths")
+    return plist, ea_s, rest_s
 
 
 def _structure_tendons(structure: Structure) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
