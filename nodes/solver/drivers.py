@@ -8,8 +8,9 @@ but numba then types the tuple of functions on every call: measured 6 ms a call 
 a small Python module (:data:`TEMPLATE`) that imports those families, binds their compiled kernels
 as globals (numba freezes them into the code, as direct calls it can inline), and defines
 ``evaluate`` and ``kangaroo_run`` over their packed arrays.  numba compiles each function the
-first time it is called (a static solve never compiles the Kangaroo loop) and caches it on disk
-next to the generated file.
+first time it is called and caches it on disk next to the generated file.  Only Kangaroo's loop
+uses a driver: a static solve calls the kernels one by one (one evaluation costs the same
+either way), so it never compiles one.
 
 The file's name carries a digest of its source and of the source files of every family and of
 :mod:`~flowgraph_nodes.solver.kernels` it calls, so editing a family makes a new driver instead of

@@ -3,8 +3,8 @@
 :func:`pack` groups goal batches by family (their class), asks each family to pack its batches
 (:meth:`Goal.pack`), merges the pins (exact supports) of all families and checks that they agree,
 and records, in goal order, where every reporting goal's rows are.  :class:`System` then answers
-the solvers' questions without knowing any family: evaluate everything at x (compiled families
-through one compiled driver generated for them, Python families one by one), the result rows in goal order, the
+the solvers' questions without knowing any family: evaluate everything at x (each family's
+kernel in turn; Kangaroo's compiled loop through a driver generated for them), the result rows in goal order, the
 support forces, the step limit, a length scale.  Families are looked at only through the goal
 interface of :mod:`flowgraph_nodes.solver.goal`.
 """
@@ -17,7 +17,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .goal import FULL, NO_FABS, NO_ROWS, Goal, Pack
+from .goal import FULL, NO_FABS, Goal, Pack
 
 __all__ = ["System", "pack"]
 
@@ -44,7 +44,7 @@ class System:
 
     @functools.cached_property
     def driver(self) -> tuple[ModuleType, tuple[np.ndarray, ...]] | None:
-        """(compiled driver module, its flat (index, params) arrays) for the compiled families, or None."""
+        """(compiled driver module, its flat (index, params) arrays) for Kangaroo's loop, or None."""
         if not self.compiled:
             return None
         from .drivers import driver_for
@@ -56,17 +56,17 @@ class System:
 
     # -- evaluation -------------------------------------------------------------------------------
     def evaluate(self, x: np.ndarray, f: np.ndarray, w: np.ndarray, fabs: np.ndarray = NO_FABS) -> tuple[float, float]:
-        """Forces f, weights w (and fabs) of every goal at x, zeroed first; returns (energy, sum of |energies|)."""
+        """Forces f, weights w (and fabs) of every goal at x, zeroed first; returns (energy, sum of |energies|).
+
+        Each family's kernel is called from here: for one evaluation that costs the same as one
+        call of the compiled driver (a few microseconds of argument checks either way), and a
+        static solve then never compiles the driver, whose linking re-optimises every kernel it
+        calls.  Kangaroo's loop, which evaluates thousands of times per call, uses the driver.
+        """
         f[:] = 0.0
         w[:] = 0.0
         E = Eabs = 0.0
-        drv = self.driver
-        if drv is not None:
-            E, Eabs = drv[0].evaluate(x, *drv[1], FULL, f, w, fabs, NO_ROWS)
-            rest = self.python
-        else:
-            rest = self.packs                      # no driver: every family one by one
-        for p in rest:
+        for p in self.packs:
             e, ea = p.family.evaluate(p, x, FULL, f, w, fabs)
             E += e
             Eabs += ea

@@ -34,7 +34,7 @@ __all__ = ["Members"]
 
 
 # ------------------------------------------------------------------------------------ physics
-@kernel_helper(inline="always")
+@kernel_helper
 def member_error(L: float, lower: float, upper: float) -> float:
     """The length error the energy acts on: L - upper above the band, L - lower below, else 0."""
     if L > upper:
@@ -44,7 +44,7 @@ def member_error(L: float, lower: float, upper: float) -> float:
     return 0.0
 
 
-@kernel_helper(inline="always")
+@kernel_helper
 def member_strain(L: float, e: float, lower: float, upper: float, rest: float) -> float:
     """(L - rest) / rest; with no rest length, the error over the violated bound (0 inside the band)."""
     if not math.isnan(rest):

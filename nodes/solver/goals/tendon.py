@@ -7,7 +7,7 @@ taut.  The force on particle p is ``-T dL/dp``: along the segment at the ends, t
 of a frictionless sheave at an eyelet.  A two-point tendon is exactly a cable.  Kangaroo move:
 ``-(L - L0) g / |g|^2`` with g = dL/dx, weight ``k |g|^2`` (= 2k for two points).  Hessian:
 ``k g g^T + T d2L/dx2``, where each segment adds ``(I - u u^T) / l`` (taut side at L = L0
-exactly).  A zero-length segment has no direction and adds nothing to the gradient.
+exactly).  The kernel and the Hessian share one helper for the path's geometry.  A zero-length segment has no direction and adds nothing to the gradient.
 """
 from __future__ import annotations
 
@@ -25,23 +25,33 @@ from ..goal import CONSTANT, FULL, HESSIAN_SIGNATURE, Goal, GoalMoves, Kernel, f
 __all__ = ["Tendon"]
 
 
-@kernel_helper(inline="always")
-def path_size(I, t):  # noqa: ANN001
-    """How many particles tendon t's (padded) path has."""
-    n = I.shape[1]
-    while n > 0 and I[t, n - 1] < 0:
-        n -= 1
-    return n
+@kernel_helper
+def path_geometry(x, I, t, g, seg):  # noqa: ANN001
+    """Tendon t's particle count m, its length L, and per point the length gradient g (m, 3).
 
-
-@kernel_helper(inline="always")
-def path_length(x, I, t, m):  # noqa: ANN001
+    g_s = u_(s-1) - u_s with u_s the unit vector of segment s (none for a zero-length segment);
+    ``seg`` (m - 1, 4) receives each segment's unit vector and length.
+    """
+    m = I.shape[1]
+    while m > 0 and I[t, m - 1] < 0:
+        m -= 1
     L = 0.0
+    for s in range(m):
+        g[s, 0] = g[s, 1] = g[s, 2] = 0.0
     for s in range(m - 1):
-        p = I[t, s]
-        r = I[t, s + 1]
-        L += math.sqrt((x[r, 0] - x[p, 0]) ** 2 + (x[r, 1] - x[p, 1]) ** 2 + (x[r, 2] - x[p, 2]) ** 2)
-    return L
+        p, r = I[t, s], I[t, s + 1]
+        l = 0.0
+        for d in range(3):
+            seg[s, d] = x[r, d] - x[p, d]
+            l += seg[s, d] * seg[s, d]
+        l = math.sqrt(l)
+        seg[s, 3] = l
+        L += l
+        for d in range(3):
+            seg[s, d] = seg[s, d] / l if l > 0.0 else 0.0
+            g[s, d] -= seg[s, d]
+            g[s + 1, d] += seg[s, d]
+    return m, L
 
 
 def _kernel(x, I, P, mode, f, w, fabs, rows):  # noqa: ANN001 - numba kernel, see goal.KERNEL_SIGNATURE
@@ -50,9 +60,10 @@ def _kernel(x, I, P, mode, f, w, fabs, rows):  # noqa: ANN001 - numba kernel, se
     energy = 0.0
     if mode == CONSTANT:
         return energy, energy             # the weights k |g|^2 depend on the positions
+    g = np.empty((I.shape[1], 3))
+    seg = np.empty((I.shape[1], 4))
     for t in range(I.shape[0]):
-        m = path_size(I, t)
-        L = path_length(x, I, t, m)
+        m, L = path_geometry(x, I, t, g, seg)
         rest, k = P[t, 0], P[t, 1]
         e = L - rest
         T = k * e if e > 0.0 else 0.0
@@ -63,84 +74,51 @@ def _kernel(x, I, P, mode, f, w, fabs, rows):  # noqa: ANN001 - numba kernel, se
             rows[t, 3] = e if e > 0.0 else 0.0
         if mode == FULL and e > 0.0:
             energy += 0.5 * k * e * e
-        # gradient of the length: g_p = u_(p-1) - u_p; |g|^2 sets the Kangaroo weight
-        gg = 0.0
+        gg = 0.0                          # |g|^2 sets the Kangaroo weight
         for s in range(m):
             p = I[t, s]
-            gx = gy = gz = 0.0
-            if s > 0:
-                o = I[t, s - 1]
-                dx, dy, dz = x[p, 0] - x[o, 0], x[p, 1] - x[o, 1], x[p, 2] - x[o, 2]
-                l = math.sqrt(dx * dx + dy * dy + dz * dz)
-                if l > 0.0:
-                    gx += dx / l
-                    gy += dy / l
-                    gz += dz / l
-            if s < m - 1:
-                o = I[t, s + 1]
-                dx, dy, dz = x[o, 0] - x[p, 0], x[o, 1] - x[p, 1], x[o, 2] - x[p, 2]
-                l = math.sqrt(dx * dx + dy * dy + dz * dz)
-                if l > 0.0:
-                    gx -= dx / l
-                    gy -= dy / l
-                    gz -= dz / l
-            gg += gx * gx + gy * gy + gz * gz
-            if T != 0.0:
-                f[p, 0] -= T * gx
-                f[p, 1] -= T * gy
-                f[p, 2] -= T * gz
-                if want_abs:
-                    fabs[p, 0] += abs(T * gx)
-                    fabs[p, 1] += abs(T * gy)
-                    fabs[p, 2] += abs(T * gz)
-        wt = k * gg
+            for d in range(3):
+                gg += g[s, d] * g[s, d]
+                if T != 0.0:
+                    f[p, d] -= T * g[s, d]
+                    if want_abs:
+                        fabs[p, d] += abs(T * g[s, d])
         for s in range(m):
-            w[I[t, s]] += wt
+            w[I[t, s]] += k * gg
     return energy, energy
 
 
 def _hessian(x, I, P, S, B):  # noqa: ANN001 - numba kernel, see goal.HESSIAN_SIGNATURE
     A = I.shape[1]
-    H = np.empty((3, 3))
+    g = np.empty((A, 3))
+    seg = np.empty((A, 4))
     for t in range(I.shape[0]):
-        m = path_size(I, t)
-        L = path_length(x, I, t, m)
+        m, L = path_geometry(x, I, t, g, seg)
         k = P[t, 1]
         e = L - P[t, 0]
         if e < 0.0:
             continue                      # slack; exactly at rest length the taut side counts
         T = k * e
-        g = np.zeros((m, 3))
-        for s in range(m - 1):
-            p = I[t, s]
-            r = I[t, s + 1]
-            dx, dy, dz = x[r, 0] - x[p, 0], x[r, 1] - x[p, 1], x[r, 2] - x[p, 2]
-            l = math.sqrt(dx * dx + dy * dy + dz * dz)
-            if l == 0.0:
-                continue
-            u = (dx / l, dy / l, dz / l)
-            for d in range(3):
-                g[s, d] -= u[d]
-                g[s + 1, d] += u[d]
-            # T d2L: (I - u u^T) / l on (s, s), (s+1, s+1), minus on (s, s+1)
-            for r_ in range(3):
-                for c in range(3):
-                    H[r_, c] = -T * u[r_] * u[c] / l
-                H[r_, r_] += T / l
-            for (ra, rb, sign) in ((s, s, 1.0), (s + 1, s + 1, 1.0), (s, s + 1, -1.0), (s + 1, s, -1.0)):
-                sl = S[t, ra * A + rb]
-                if sl >= 0:
-                    for r_ in range(3):
-                        for c in range(3):
-                            B[sl, r_, c] += sign * H[r_, c]
-        for ra in range(m):
+        for ra in range(m):               # k g g^T
             for rb in range(m):
                 sl = S[t, ra * A + rb]
-                if sl < 0:
-                    continue
-                for r_ in range(3):
-                    for c in range(3):
-                        B[sl, r_, c] += k * g[ra, r_] * g[rb, c]
+                if sl >= 0:
+                    for r in range(3):
+                        for c in range(3):
+                            B[sl, r, c] += k * g[ra, r] * g[rb, c]
+        for s in range(m - 1):            # T d2L: (I - u u^T) / l on (s, s), (s+1, s+1), minus on (s, s+1)
+            l = seg[s, 3]
+            if l == 0.0:
+                continue
+            for ra in range(s, s + 2):
+                for rb in range(s, s + 2):
+                    sl = S[t, ra * A + rb]
+                    if sl < 0:
+                        continue
+                    sign = 1.0 if ra == rb else -1.0
+                    for r in range(3):
+                        for c in range(3):
+                            B[sl, r, c] += sign * (T / l) * ((1.0 if r == c else 0.0) - seg[s, r] * seg[s, c])
 
 
 class Tendon(Goal):
