@@ -34,7 +34,7 @@ __all__ = ["Members"]
 
 
 # ------------------------------------------------------------------------------------ physics
-@kernel_helper
+@kernel_helper(inline="always")   # in the hot loop: inlined at numba's level (measured 5% on Kangaroo's loop)
 def member_error(L: float, lower: float, upper: float) -> float:
     """The length error the energy acts on: L - upper above the band, L - lower below, else 0."""
     if L > upper:
