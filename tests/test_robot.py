@@ -237,3 +237,22 @@ def test_bad_robot_input_names_the_port(structure):
     rob = TendonRobot.build(structure)
     with pytest.raises(ValueError, match="'dL'"):
         rob.command([0.0, 0.0])
+
+
+@pytest.mark.parametrize("where", ["at", "near", "far", "unreachable"])
+@pytest.mark.parametrize("kind", ["position", "angles"])
+def test_ik_ends_within_its_iteration_budget(robot, where, kind):
+    """The IK returns (reached or not, with the reason) within max_iterations reach steps, at, near and far."""
+    s = RobotSolver(robot)
+    st = s.solve([-0.008, -0.002, -0.002])
+    pose = st.pose_vector
+    target = {"at": pose, "near": pose * (1 + 1e-6), "far": pose * np.array([3, 3, 0.95, 3, 3]),
+              "unreachable": pose * np.array([40, 40, 2.0, 40, 40])}[where]
+    args = {"position": target[:3]} if kind == "position" else {"angles": target[3:]}
+    start = st.dL if where == "at" else None        # "at": starting from the commands that make the target
+    for budget in (1, 3, 30):
+        res = inverse(s, max_iterations=budget, start=start, **args)
+        assert res.iterations <= budget + 12        # reach steps, then at most 12 steps holding the state's mean
+        assert res.reachable or res.message.startswith("unreachable")
+        if where == "at" and kind == "position":
+            assert res.reachable and res.iterations == 0
