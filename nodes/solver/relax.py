@@ -204,7 +204,8 @@ class Relaxation:
     def _hessian_blocks(self, x: np.ndarray, pat: Pattern) -> np.ndarray:
         B = pat.blocks()
         for p, slots in zip(self.system.packs, pat.slots):
-            p.family.add_hessian(p, x, slots, B)
+            if len(p) or p.family.kernel is None:
+                p.family.add_hessian(p, x, slots, B)
         return B
 
     # -- public --------------------------------------------------------------------------

@@ -39,6 +39,11 @@ class System:
         return [p for p in self.packs if p.family.kernel is not None and len(p)]
 
     @functools.cached_property
+    def evaluated(self) -> list[Pack]:
+        """The packs an evaluation visits: compiled ones with goals (exact anchors alone have none), Python ones."""
+        return [p for p in self.packs if len(p) or p.family.kernel is None]
+
+    @functools.cached_property
     def python(self) -> list[Pack]:
         return [p for p in self.packs if p.family.kernel is None]
 
@@ -66,7 +71,7 @@ class System:
         f[:] = 0.0
         w[:] = 0.0
         E = Eabs = 0.0
-        for p in self.packs:
+        for p in self.evaluated:
             e, ea = p.family.evaluate(p, x, FULL, f, w, fabs)
             E += e
             Eabs += ea
