@@ -27,7 +27,6 @@ import argparse
 import json
 import logging
 import os
-import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -38,6 +37,7 @@ import yaml
 from . import __version__
 from .errors import FlowgraphError, GraphValidationError, NodeError
 from .graph import Graph, to_jsonable
+from .interrupts import stop_signals
 from .loop import run_loop
 from .registry import Registry
 from .spec import read_graph, resolve
@@ -173,12 +173,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     on_tick, on_slow = _tick_reporters(args, graph, settings, rate, seen)
     if args.profile:
         graph.start_profiling()
-    previous = signal.getsignal(signal.SIGTERM)
-    signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
-        stats = run_loop(graph, ticks=ticks, rate=rate, on_tick=on_tick, on_slow=on_slow)
+        with stop_signals():     # Ctrl-C and SIGTERM stop the run; a node's own SystemExit fails the node
+            stats = run_loop(graph, ticks=ticks, rate=rate, on_tick=on_tick, on_slow=on_slow)
     finally:
-        signal.signal(signal.SIGTERM, previous)
         graph.close()
     _log_problems(graph, seen)
     _print_run_result(args, graph, stats, rate)
@@ -203,10 +201,17 @@ def _build_graph(args: argparse.Namespace) -> tuple[Graph, list[tuple[str, Any]]
 
 
 def _schedule(args: argparse.Namespace, spec: Any) -> tuple[int | None, float | None]:
-    """(ticks, rate): the flags, else the file's ``run:`` section, else one tick (``--watch``: forever at 10 Hz)."""
-    ticks = args.ticks if args.ticks is not None else spec.run.ticks
-    if ticks is None:
-        ticks = None if args.watch else 1
+    """(ticks, rate): the flags, else the file's ``run:`` section, else one tick.
+
+    ``--watch`` runs until Ctrl-C (at 10 Hz unless a rate is given), whatever the file's ``run.ticks``:
+    the file says how long a plain run lasts, not how long it is watched.
+    """
+    if args.watch:
+        ticks = args.ticks
+    else:
+        ticks = args.ticks if args.ticks is not None else spec.run.ticks
+        if ticks is None:
+            ticks = 1
     if ticks == 0:
         ticks = None
     rate = args.rate if args.rate is not None else spec.run.rate
@@ -296,10 +301,6 @@ def _tick_count(text: str) -> int:
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be >= 0 (0: until Ctrl-C), got {text!r}")
     return value
-
-
-def _raise_interrupt(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt
 
 
 def _mtime(path: str) -> float:

@@ -191,9 +191,18 @@ def _as_int(value: Any, what: str) -> int:
 
 
 def _pow(a: Any, b: Any) -> Any:
-    """``a ** b``, refusing huge exact integers and complex results."""
-    if type(b) is int and type(a) is int and b > 64 and (a.bit_length() - 1) * b > _MAX_INT_BITS:
-        return float(a) ** b  # raises OverflowError instead of hanging
+    """``a ** b``, refusing huge exact integers and complex results.
+
+    The size of an exact integer power is bounded *before* it is computed (its bits are about
+    bits(a) * b): a larger one is computed in floating point, which overflows with a clear
+    error instead of taking minutes and gigabytes, e.g. ``((2**4096)**64)**64``.
+    """
+    if type(b) is int and type(a) is int and b > 1 and (a.bit_length() - 1) * b > _MAX_INT_BITS:
+        try:
+            return float(a) ** b
+        except OverflowError:
+            raise OverflowError(f"integer power too large: about {(a.bit_length() - 1) * b} bits (exact integers "
+                                f"are limited to {_MAX_INT_BITS} bits; beyond that floats, up to about 1.8e308)") from None
     result = a ** b
     if type(result) is complex:
         raise ValueError("math domain error (negative number to a fractional power)")
@@ -594,6 +603,22 @@ class _Parser:
         self.pos += 1
         return tok
 
+    def chain(self, left: _Node, right: _Node, op: str, offset: int) -> _Node:
+        """``a op b op c ...`` of one precedence (left-associative) as one node of many operands.
+
+        So a flat sum of a thousand terms is one level deep, not a thousand: the depth limit
+        counts nesting, and evaluation loops over the terms instead of recursing.
+        """
+        prec, f = _LBP[op], _BINARY_OPS[op]
+        if left.kind == "chain" and left.value[0] == prec:
+            left.args.append(right)
+            left.value[1].append(f)
+            left.depth = max(left.depth, right.depth + 1)
+            if left.depth > MAX_DEPTH:
+                raise self.error(f"expression is nested too deeply (limit {MAX_DEPTH})", offset)
+            return left
+        return self.node("chain", offset, [left, right], (prec, [f]))
+
     def node(self, kind: str, offset: int, args: list[_Node], value: Any = None) -> _Node:
         node = _Node(kind, offset, args, value)
         if node.depth > MAX_DEPTH:
@@ -713,7 +738,9 @@ class _Parser:
             # '**' is right-associative and its right operand may be unary: 2**-1
             rbp = _UNARY_RBP if kind in ("**", "^") else _LBP[kind]
             right = self.expr(rbp)
-            return self.node("apply", offset, [left, right], _BINARY_OPS[kind])
+            if kind in ("**", "^"):
+                return self.node("apply", offset, [left, right], _BINARY_OPS[kind])
+            return self.chain(left, right, kind, offset)
         if kind in _COMPARE_OPS:
             ops, operands = [_COMPARE_OPS[kind]], [left, self.expr(5)]
             while self.tokens[self.pos].kind in _COMPARE_OPS:
@@ -982,6 +1009,17 @@ def _apply_n(f, Xs):
     return lambda *s: f(*[X(*s) for X in Xs])
 
 
+def _chain_fn(Xs, ops):
+    first, rest = Xs[0], tuple(zip(ops, Xs[1:]))
+
+    def fn(*s):
+        acc = first(*s)
+        for op, X in rest:
+            acc = op(acc, X(*s))
+        return acc
+    return fn
+
+
 # --------------------------------------------------------------------------
 # Compiler
 # --------------------------------------------------------------------------
@@ -1029,6 +1067,8 @@ class _Compiler:
         parts = [self.compile(a) for a in node.args]
         if kind == "apply":
             return self.apply(node.value, parts)
+        if kind == "chain":
+            return self.chain(node.value[1], parts)
         if kind == "if":
             cond, then, orelse = parts
             if cond.kind == "k" and not isinstance(cond.value, np.ndarray):
@@ -1043,6 +1083,15 @@ class _Compiler:
             fn = (_and_fn if kind == "and" else _or_fn)(*map(self.closure, parts))
         else:  # compare chain
             fn = _compare_fn(node.value, [self.closure(p) for p in parts])
+        if all(p.kind == "k" for p in parts):
+            return _try_fold(fn) or _Compiled("f", fn=fn)
+        return _Compiled("f", fn=fn)
+
+    def chain(self, ops: list[Callable[..., Any]], parts: list[_Compiled]) -> _Compiled:
+        """x0 op1 x1 op2 x2 ...: two operands take apply's fast paths; more loop, left to right."""
+        if len(parts) == 2:
+            return self.apply(ops[0], parts)
+        fn = _chain_fn([self.closure(p) for p in parts], ops)
         if all(p.kind == "k" for p in parts):
             return _try_fold(fn) or _Compiled("f", fn=fn)
         return _Compiled("f", fn=fn)

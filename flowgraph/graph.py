@@ -31,6 +31,7 @@ import numpy as np
 from ._util import gc_paused
 from .context import capture_warnings
 from .errors import GraphValidationError, NodeError
+from .interrupts import from_user
 from .registry import Registry
 from .scheduler import MISSING, NodeStatus, Scheduler
 from .spec import GraphSpec, ResolvedNode, parse_graph, read_graph, resolve
@@ -88,7 +89,9 @@ class Graph:
             with capture_warnings() as caught:   # setup's warnings belong to this node
                 try:
                     inst.setup()
-                except Exception as exc:  # stays on the node, retried when the node next runs
+                except (Exception, SystemExit, KeyboardInterrupt) as exc:  # stays on the node, retried later
+                    if from_user(exc):
+                        raise
                     inst = _SetupFailed(inst, exc)
             if caught:
                 self._setup_warnings[rn.id] = caught
@@ -309,7 +312,9 @@ class Graph:
                 try:
                     if hasattr(inst, "close"):
                         inst.close()
-                except Exception as exc:
+                except (Exception, SystemExit, KeyboardInterrupt) as exc:   # every node gets closed
+                    if from_user(exc):
+                        raise
                     caught.append(f"close failed: {type(exc).__name__}: {exc}")
             if caught:
                 st = self.status(rn.id)

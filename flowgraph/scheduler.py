@@ -60,6 +60,7 @@ import numpy as np
 
 from .context import _enter, _new_running, _running
 from .errors import NodeError
+from .interrupts import from_user
 from .node import Input
 from .spec import ResolvedNode
 
@@ -533,6 +534,11 @@ class Scheduler:
             except Exception as exc:  # the node's own failure stays on the node
                 pending.clear()
                 self._fail(i, exc)
+            except (SystemExit, KeyboardInterrupt) as exc:   # a node's own sys.exit() too; not Ctrl-C
+                if from_user(exc):
+                    raise
+                pending.clear()
+                self._fail(i, exc)
             if pending:
                 self._take_warnings(i)
             i += 1
@@ -557,6 +563,11 @@ class Scheduler:
             except UpstreamMissing:
                 self._skip(i)
             except Exception as exc:
+                pending.clear()
+                self._fail(i, exc)
+            except (SystemExit, KeyboardInterrupt) as exc:
+                if from_user(exc):
+                    raise
                 pending.clear()
                 self._fail(i, exc)
             seconds[i] += clock() - t0
@@ -616,7 +627,9 @@ class Scheduler:
         for i in self.time_driven:
             try:
                 keep = self.instances[i].tick(dt)
-            except Exception as exc:
+            except (Exception, SystemExit, KeyboardInterrupt) as exc:
+                if from_user(exc):
+                    raise
                 pending.clear()
                 self._fail(i, exc)
                 continue

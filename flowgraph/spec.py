@@ -189,13 +189,31 @@ def read_graph(source: str | os.PathLike[str], text: str | None = None) -> Graph
     path = os.fspath(source)
     real_path: str | None = path
     if text is None:
-        with open(path, encoding="utf-8") as fh:
-            text = fh.read()
+        with open(path, "rb") as fh:
+            text = decode_source(fh.read(), path)
     elif path.startswith("<"):
         real_path = None          # a display name such as "<text>", not a file
     with gc_paused():
         data, smap = parse_yaml(text, path)
         return parse_graph(data, smap, real_path)
+
+
+def decode_source(data: bytes, path: str) -> str:
+    """A graph file's bytes as text; not UTF-8 is a located error naming the first bad byte.
+
+    >>> decode_source("# caf\u00e9".encode("latin-1"), "g.yaml")
+    Traceback (most recent call last):
+    ...
+    flowgraph.errors.GraphValidationError: g.yaml:1:6: not UTF-8 text (byte 0xe9)
+    """
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        before = data[:exc.start]
+        line = before.count(b"\n") + 1
+        col = len(before) - (before.rfind(b"\n") + 1) + 1
+        raise GraphValidationError([GraphError(f"not UTF-8 text (byte 0x{data[exc.start]:02x})",
+                                               Location(path, line, col))]) from None
 
 
 # -- semantic checks ------------------------------------------------------------------------------
@@ -297,6 +315,9 @@ class _Resolver:
             return None
         params = self.node_params(nid, ns, nt)
         if params is None:
+            if nt.dynamic_ports is None:     # the ports do not depend on the params: check the rest too
+                self.node_constants(nid, ns, nt, nt.inputs)
+                self.check_wired_ports(nid, ns, nt.inputs)
             return None
         ports = self.node_ports(nid, ns, nt, params)
         if ports is None:
@@ -312,7 +333,7 @@ class _Resolver:
         try:
             return self.registry.get(ns.type)
         except RegistryError as exc:
-            self.err(str(exc), "nodes", nid, "type")
+            self.err(str(exc) + _plugin_hint(ns.type, self.spec.base_dir), "nodes", nid, "type")
             return None
 
     def node_params(self, nid: str, ns: NodeSpec, nt: NodeType) -> dict[str, Any] | None:
@@ -439,6 +460,30 @@ class _Resolver:
             elif w.port not in src.outputs:
                 self.err(f"output {name!r}: node {w.node!r} ({src.spec.type}) has no output {w.port!r} "
                          f"(it has: {_choices(src.outputs)}){_hint(w.port, src.outputs)}", "outputs", name)
+
+
+def _plugin_hint(type_name: str, folder: str | None, limit: int = 200) -> str:
+    """"; it is defined in F.py next to the graph: pass --nodes F.py" when a .py file beside the graph
+    file names the type (read as text, never imported; the first ``limit`` files of under 1 MB)."""
+    if not folder or not os.path.isdir(folder):
+        return ""
+    quoted = (f'"{type_name}"', f"'{type_name}'")
+    try:
+        names = sorted(f for f in os.listdir(folder) if f.endswith(".py"))[:limit]
+    except OSError:
+        return ""
+    for name in names:
+        path = os.path.join(folder, name)
+        try:
+            if os.path.getsize(path) > 1 << 20:
+                continue
+            with open(path, encoding="utf-8", errors="replace") as fh:
+                text = fh.read()
+        except OSError:
+            continue
+        if any(q in text for q in quoted):
+            return f"; {name} next to the graph defines it: pass --nodes {name}"
+    return ""
 
 
 def _check_param(p: Param, value: Any) -> Any:

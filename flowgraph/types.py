@@ -16,6 +16,8 @@ nodes' work.  Wires from ``any`` outputs are trusted, as in Grasshopper.
 """
 from __future__ import annotations
 
+import math
+
 import types as _pytypes
 import typing
 from dataclasses import dataclass
@@ -106,7 +108,10 @@ class PortType:
         if k == "float":
             if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
                 raise _Coercion("")
-            return float(value)
+            try:
+                return float(value)
+            except OverflowError:
+                raise _Coercion(" (too large for a float: at most about 1.8e308)") from None
         if k == "int":
             if isinstance(value, bool):
                 raise _Coercion("")
@@ -132,6 +137,8 @@ class PortType:
                 arr = np.asarray(value, dtype=float)
             except (TypeError, ValueError):
                 raise _Coercion(" (an array needs numbers)") from None
+            except OverflowError:
+                raise _Coercion(" (a number too large for a float: at most about 1.8e308)") from None
             return arr
         if k == "list":
             inner = self.item or ANY
@@ -156,6 +163,10 @@ class PortType:
 
 
 def _show(value: Any) -> str:
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 128:
+        # repr is refused beyond 4300 digits (Python's limit): count them, or estimate beyond that
+        digits = len(str(abs(value))) if value.bit_length() < 14_000 else math.floor(math.log10(abs(value))) + 1
+        return f"an integer of {digits} digits (int)"
     text = repr(value)
     if len(text) > 40:
         text = text[:37] + "..."

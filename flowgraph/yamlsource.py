@@ -329,7 +329,9 @@ class _Constructor:
                     return float(int(text[2:], 8 if text[1] == "o" else 16))
                 return float(text.lower().replace(".inf", "inf").replace(".nan", "nan"))
         except ValueError as exc:  # e.g. integers longer than Python accepts
-            self._once(node, f"could not read number {text!r}: {exc}", path)
+            shown = repr(text) if len(text) <= 40 else f"{text[:20]!r}... ({len(text)} characters)"
+            why = "more digits than an integer may have here (4300)" if "digits" in str(exc) else str(exc)
+            self._once(node, f"could not read number {shown}: {why}", path)
             return None
         if tag in (_NULL, _BOOL, _INT, _FLOAT):
             self._once(node, f"{text!r} is not a valid {_show_tag(tag)} value", path)

@@ -1271,3 +1271,81 @@ def test_param_all_reaches_the_installed_run_options():
     assert OPTION_GROUP == "flowgraph.run_options"
     options = {opt.flag: opt for opt in plugin_options()}
     assert isinstance(options.get("--device"), ParamOption) and options["--device"].param == "device"
+
+
+# ------------------------------------------------------------------ bad input keeps a watched run alive
+@pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
+def test_watch_survives_a_file_saved_as_latin1_and_runs_past_the_files_ticks(tmp_path, plugin, running):
+    """Saving a non-UTF-8 file is a located error and the old graph keeps running; the file's
+    run.ticks does not end a watched run (only Ctrl-C does)."""
+    f = Watched(tmp_path / "watched.yaml")
+    f.write(WATCHED + "run: {ticks: 2}\n")
+    fname = str(f.path)
+    r = running(["run", fname, "--watch", "--rate", "50", "--json", "--nodes", plugin], tmp_path)
+
+    def ticks(line):
+        return line.startswith('{"tick"')
+
+    r.wait_for(r.out, lambda line: ticks(line) and json.loads(line)["tick"] >= 5, what="tick 5 (past run.ticks)")
+    tmp = f.path.with_suffix(".tmp")
+    tmp.write_bytes((textwrap.dedent(WATCHED).lstrip("\n") + "# caf\xe9\n").encode("latin-1"))
+    os.replace(tmp, f.path)
+    stamp = 1_800_000_000_000_000_000
+    os.utime(f.path, ns=(stamp, stamp))
+    lines = textwrap.dedent(WATCHED).lstrip("\n").splitlines()
+    r.wait_for(r.err, lambda line: line == f"{fname}:{len(lines) + 1}:6: not UTF-8 text (byte 0xe9)",
+               what="the located UTF-8 error")
+    seen = len(r.out)
+    r.wait_for(r.out, ticks, seen + 3, what="ticks after the bad save")
+    assert r.proc.poll() is None
+    assert r.stop(signal.SIGINT) == 0
+    assert "Traceback" not in "\n".join(r.err)
+
+
+NODE_EXITS = '''
+import sys
+from flowgraph import node
+
+@node("bad.exit")
+def exit_now(x: float = 1.0) -> float:
+    sys.exit(3)
+
+@node("bad.interrupt")
+def interrupt(x: float = 1.0) -> float:
+    raise KeyboardInterrupt("from the node's own code")
+'''
+
+
+@pytest.mark.parametrize("kind, message", [("bad.exit", "SystemExit: 3"),
+                                           ("bad.interrupt", "KeyboardInterrupt: from the node's own code")])
+def test_a_node_raising_systemexit_or_keyboardinterrupt_fails_on_the_node(tmp_path, kind, message):
+    """Not the end of the run with exit code 3 and no message: an error on the node, the rest still runs."""
+    nodes = write(tmp_path / "exits.py", NODE_EXITS)
+    g = write(tmp_path / "g.yaml", f"""
+        flowgraph: 1
+        nodes:
+          bad: {{type: {kind}}}
+          good: {{type: core.value, params: {{value: 4}}}}
+        outputs: {{good: good.value}}
+        run: {{ticks: 3}}
+    """)
+    p = subprocess.run(flowgraph_command() + ["run", str(g), "--nodes", str(nodes)], capture_output=True,
+                       text=True, timeout=60)
+    assert p.returncode == 1, p.stderr
+    assert f"error: node 'bad' ({kind}): {message}" in p.stderr
+    assert "good = 4" in p.stdout
+    assert "Traceback" not in p.stderr
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
+def test_ctrl_c_still_stops_a_run(tmp_path, running):
+    g = write(tmp_path / "g.yaml", """
+        flowgraph: 1
+        nodes:
+          t: {type: core.timer}
+        outputs: {ticks: t.ticks}
+    """)
+    r = running(["run", str(g), "--ticks", "0", "--rate", "50", "--trace"], tmp_path)
+    r.wait_for(r.out, lambda line: "ticks = 3" in line, what="three ticks")
+    assert r.stop(signal.SIGINT) == 0
+    assert any(line.startswith("stopped: ") for line in r.err)

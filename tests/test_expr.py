@@ -697,16 +697,25 @@ def test_non_string_source():
     ["(" * 150 + "1" + ")" * 150,
      "-" * 150 + "x",
      "not " * 150 + "x",
-     "+".join(["x"] * 150),
+     "x + (" * 150 + "x" + ")" * 150,
      "2" + "**2" * 150,
      "sin(" * 150 + "x" + ")" * 150,
      "[" * 150 + "]" * 150,
      "x" + "[0]" * 150],
-    ids=["parens", "minus", "not", "sum", "pow", "calls", "lists", "index"],
+    ids=["parens", "minus", "not", "nested sum", "pow", "calls", "lists", "index"],
 )
 def test_deep_nesting_is_refused(source):
     with pytest.raises(ExpressionError, match="nested too deeply"):
         compile_expression(source)
+
+
+def test_a_flat_chain_is_one_level_deep_whatever_its_length():
+    """The depth limit counts nesting, not terms: a sum of 5,000 terms is fine (and evaluated left to right)."""
+    assert ev(" + ".join(["x"] * 5000), x=1) == 5000
+    assert ev(" - ".join(["x"] * 101), x=1) == -99
+    assert ev(" * ".join(["2"] * 101) + " / x", x=2) == 2 ** 100
+    terms = " + ".join(f"{0.1 * i!r}" for i in range(1, 300))
+    assert ev(terms) == sum(0.1 * i for i in range(1, 300))          # the same order, so the same rounding
 
 
 def test_nesting_below_the_limit_is_fine():
