@@ -35,6 +35,7 @@ node runs once per element, Grasshopper's longest-list matching) or ``"list"``
 from __future__ import annotations
 
 import inspect
+import re
 import typing
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Mapping
@@ -195,13 +196,45 @@ def node(name: str, *, outputs: Mapping[str, Any] | typing.Sequence[str] | None 
     """
 
     def wrap(fn: Callable[..., Any]) -> NodeType:
-        hints = typing.get_type_hints(fn, include_extras=True)
+        hints = _annotations(name, fn)
         return NodeType(name=name, doc=inspect.cleandoc(doc or fn.__doc__ or ""),
                         inputs=_function_inputs(name, fn, hints),
                         outputs=_function_outputs(outputs, hints.get("return")), function=fn, module=fn.__module__,
                         factory=lambda node_id, params, base_dir=".": _FunctionInstance(fn, node_id, params))
 
     return wrap
+
+
+_PORT_TYPE_TEXT = re.compile(r"^\s*(any|float|int|bool|str|array|dict|number|object|list(\[.*\])?)\s*$")
+
+
+def _annotations(name: str, fn: Callable[..., Any]) -> dict[str, Any]:
+    """The function's annotations, resolved: port type names as the README lists them (``"array"``,
+    ``"list[float]"``, also under ``from __future__ import annotations``) and Python types.
+
+    An annotation that names nothing is a TypeError naming the file, line, node and argument.
+    """
+    out: dict[str, Any] = {}
+    for key, ann in dict(getattr(fn, "__annotations__", {})).items():
+        if not isinstance(ann, str):
+            out[key] = ann
+            continue
+        if _PORT_TYPE_TEXT.match(ann):
+            try:
+                out[key] = as_type(ann)
+                continue
+            except ValueError:
+                pass                  # e.g. list[MyClass]: a Python annotation after all
+        try:
+            out[key] = eval(ann, getattr(fn, "__globals__", {}), {})   # as typing.get_type_hints does
+        except Exception as exc:
+            code = getattr(fn, "__code__", None)
+            where = f"{code.co_filename}:{code.co_firstlineno}: " if code else ""
+            what = "its return" if key == "return" else f"argument {key!r}"
+            raise TypeError(f"{where}node {name!r}: {what} has the annotation {ann!r}, which is neither a "
+                            f"port type (float, int, bool, str, array, list[...], dict, any) nor a name "
+                            f"defined there ({type(exc).__name__}: {exc})") from None
+    return out
 
 
 def _function_inputs(name: str, fn: Callable[..., Any], hints: Mapping[str, Any]) -> dict[str, Input]:

@@ -25,6 +25,7 @@ import importlib
 import importlib.util
 import pkgutil
 import sys
+import traceback
 from importlib import metadata
 from pathlib import Path
 from types import ModuleType
@@ -51,6 +52,15 @@ def collect_node_types(module: ModuleType, origin: str | None = None) -> list[No
             except TypeError as exc:
                 raise RegistryError(f"{origin or module.__name__}: {exc}") from None
     return found
+
+
+def _where(path: Path, exc: BaseException) -> str:
+    """``path:line``: the plugin file and the line of it where ``exc`` was raised (a SyntaxError's own)."""
+    if isinstance(exc, SyntaxError) and exc.lineno:
+        return f"{path}:{exc.lineno}"
+    full = str(path.resolve())
+    lines = [fr.lineno for fr in traceback.extract_tb(exc.__traceback__) if fr.filename in (full, str(path))]
+    return f"{path}:{lines[-1]}" if lines else str(path)
 
 
 class Registry:
@@ -153,7 +163,7 @@ class Registry:
                 spec.loader.exec_module(module)
             except Exception as exc:
                 del sys.modules[modname]
-                raise RegistryError(f"could not load node plugin {f}: {type(exc).__name__}: {exc}") from exc
+                raise RegistryError(f"could not load node plugin {_where(f, exc)}: {type(exc).__name__}: {exc}") from exc
             loaded += self.add_module(module, str(f))
         return loaded
 

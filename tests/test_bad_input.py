@@ -143,3 +143,37 @@ def test_an_unknown_type_defined_beside_the_graph_hints_at_nodes(tmp_path, capsy
     assert "unknown node type 'my.scale'; my_nodes.py next to the graph defines it: pass --nodes my_nodes.py" in \
         capsys.readouterr().err
     assert main(["validate", str(f), "--nodes", str(tmp_path / "my_nodes.py")]) == 0
+
+
+ANNOTATED = '''
+from __future__ import annotations
+from flowgraph import node
+
+
+@node("ann.scale")
+def scale(x: array = None, k: float = 2.0, names: list[str] = ()) -> array:
+    return x * k
+'''
+
+
+def test_port_type_names_work_as_annotations(tmp_path):
+    """The README's port types (array, list[...]) as annotations, also under postponed evaluation."""
+    reg = flowgraph.Registry.default([write(tmp_path / "ann.py", ANNOTATED)])
+    nt = reg.get("ann.scale")
+    assert [p.port_type.name for p in nt.inputs.values()] == ["array", "float", "list[str]"]
+    assert nt.outputs["result"].port_type.name == "array"
+
+
+@pytest.mark.parametrize("source, where, what", [
+    ("from flowgraph import node\nx = 1\ny = undefined_name + 1\n", 3, "NameError: name 'undefined_name'"),
+    ("def f(:\n", 1, "SyntaxError"),
+    ("from __future__ import annotations\nfrom flowgraph import node\n\n@node('a.b')\n"
+     "def f(x: Nope = 1.0) -> float:\n    return x\n", 4, "neither a port type"),
+])
+def test_plugin_load_errors_name_the_file_and_line(tmp_path, source, where, what):
+    f = tmp_path / "plug.py"
+    f.write_text(source)
+    with pytest.raises(flowgraph.RegistryError) as info:
+        flowgraph.Registry.default([f])
+    assert str(info.value).startswith(f"could not load node plugin {f}:{where}: ")
+    assert what in str(info.value)

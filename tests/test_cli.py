@@ -598,7 +598,7 @@ def test_bad_nodes_path(capsys, tmp_path):
 def test_broken_plugin(capsys, tmp_path):
     f = write(tmp_path / "boom.py", "raise RuntimeError('no robot attached')\n")
     rc, out, err = cli(capsys, "run", HELLO, "--nodes", f)
-    assert (rc, out, err) == (2, "", f"error: could not load node plugin {f}: RuntimeError: no robot attached\n")
+    assert (rc, out, err) == (2, "", f"error: could not load node plugin {f}:1: RuntimeError: no robot attached\n")
 
 
 def test_run_with_custom_nodes_file_and_folder(capsys, tmp_path, plugin):

@@ -58,3 +58,13 @@ def test_wave_log_writes_its_csv(scratch):
     t, wave, mean = map(float, rows[-1].split(","))
     assert t == pytest.approx(1.0) and abs(wave) < 1e-9
     assert abs(mean) < 1e-9     # the mean of a whole period of a sine wave is zero
+
+
+def test_the_example_scene_the_readme_names_loads():
+    """README: flowgraph mock-board --obstacle graphs/scenes/wall.stl@35."""
+    from flowgraph_nodes.live.world import load_obstacle
+
+    readme = (GRAPHS[0].parent.parent / "README.md").read_text()
+    assert "--obstacle graphs/scenes/wall.stl@35" in readme
+    mesh, temp = load_obstacle(str(GRAPHS[0].parent / "scenes" / "wall.stl") + "@35")
+    assert temp == 35.0 and mesh.is_watertight and abs(mesh.bounds[0][2] - 0.39) < 1e-9

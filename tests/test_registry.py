@@ -338,7 +338,7 @@ def test_plugin_that_raises_on_import(tmp_path):
         """)
     with pytest.raises(RegistryError) as info:
         Registry.default([f])
-    assert str(info.value) == f"could not load node plugin {f}: ZeroDivisionError: division by zero"
+    assert str(info.value) == f"could not load node plugin {f}:3: ZeroDivisionError: division by zero"
     assert isinstance(info.value.__cause__, ZeroDivisionError)
     assert not any(m.startswith("flowgraph_user_nodes.") and "broken" in m for m in sys.modules)
 
@@ -347,7 +347,7 @@ def test_plugin_with_a_syntax_error(tmp_path):
     f = write(tmp_path / "syntax.py", "def oops(:\n")
     with pytest.raises(RegistryError) as info:
         Registry().load_path(f)
-    assert str(info.value).startswith(f"could not load node plugin {f}: SyntaxError: ")
+    assert str(info.value).startswith(f"could not load node plugin {f}:1: SyntaxError: ")
     assert isinstance(info.value.__cause__, SyntaxError)
 
 
@@ -355,7 +355,7 @@ def test_plugin_that_imports_a_missing_module(tmp_path):
     f = write(tmp_path / "needs.py", "import fgtest_no_such_module\n")
     with pytest.raises(RegistryError) as info:
         Registry().load_path(f)
-    assert str(info.value) == (f"could not load node plugin {f}: ModuleNotFoundError: "
+    assert str(info.value) == (f"could not load node plugin {f}:1: ModuleNotFoundError: "
                                "No module named 'fgtest_no_such_module'")
 
 
@@ -408,7 +408,7 @@ def test_function_node_with_star_args_is_a_load_error(tmp_path):
         """)
     with pytest.raises(RegistryError) as info:
         Registry().load_path(f)
-    assert str(info.value) == (f"could not load node plugin {f}: TypeError: node 'bad.star': "
+    assert str(info.value) == (f"could not load node plugin {f}:4: TypeError: node 'bad.star': "
                                "argument 'args' must be positional-or-keyword")
 
 
