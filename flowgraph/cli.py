@@ -228,9 +228,14 @@ def _tick_reporters(args: argparse.Namespace, graph: Graph, settings: Sequence[t
     slow_reports = {"n": 0}
 
     def on_tick(k: int) -> None:
+        # the tick that just ran is the old graph's: print it, then swap in a changed file, whose
+        # rebuilt nodes compute in the next tick (reloading first printed their None for a tick)
+        _log_problems(graph, seen)
+        _print_tick(k)
         if args.watch:
             _maybe_reload(args.file, graph, watch_state, settings)
-        _log_problems(graph, seen)
+
+    def _print_tick(k: int) -> None:
         if args.trace or args.watch:
             if args.json:
                 print(json.dumps({"tick": k, **graph.report()}), flush=True)

@@ -1349,3 +1349,23 @@ def test_ctrl_c_still_stops_a_run(tmp_path, running):
     r.wait_for(r.out, lambda line: "ticks = 3" in line, what="three ticks")
     assert r.stop(signal.SIGINT) == 0
     assert any(line.startswith("stopped: ") for line in r.err)
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
+def test_watch_never_prints_none_for_a_rebuilt_node(tmp_path, plugin, running):
+    """A reload that rebuilds a node (its params changed) computes it before the tick's outputs print."""
+    f = Watched(tmp_path / "watched.yaml")
+    fname = str(f.path)
+    r = running(["run", fname, "--watch", "--rate", "50", "--json", "--nodes", plugin], tmp_path)
+
+    def ticks(line):
+        return line.startswith('{"tick"')
+
+    r.wait_for(r.out, lambda line: ticks(line) and json.loads(line)["tick"] >= 3, what="tick 3")
+    f.write(WATCHED.replace('expr: "s + v"', 'expr: "s + 2 * v"'))
+    r.wait_for(r.err, lambda line: line.startswith(f"reloaded {fname}: kept 5, rebuilt 1"), what="the reload")
+    seen = len(r.out)
+    r.wait_for(r.out, ticks, seen + 3, what="ticks after the reload")
+    assert r.stop(signal.SIGINT) == 0
+    totals = [json.loads(line)["outputs"]["total"] for line in r.out if ticks(line)]
+    assert None not in totals, totals
