@@ -39,6 +39,7 @@ from .errors import FlowgraphError, GraphValidationError, NodeError
 from .graph import Graph, to_jsonable
 from .interrupts import stop_signals
 from .loop import run_loop
+from .show import show
 from .registry import Registry
 from .spec import read_graph, resolve
 
@@ -100,18 +101,14 @@ def _parse_set(items: Sequence[str]) -> list[tuple[str, Any]]:
 
 
 def _show_value(value: Any) -> str:
-    if isinstance(value, float):
-        return repr(float(value))   # numpy float64 too: 2.5, not np.float64(2.5)
-    data = to_jsonable(value)
-    if isinstance(data, (dict, list)):
-        text = json.dumps(data)
-        return text if len(text) < 2000 else text[:1997] + "..."
-    return str(data)
+    return show(value)
 
 
 def _print_outputs(graph: Graph) -> None:
+    """``name = value``, a multi-line value (a table, wrapped columns) indented under its name."""
     for name, value in graph.outputs.items():
-        print(f"{name} = {_show_value(value)}")
+        text = _show_value(value).replace("\n", "\n" + " " * (len(name) + 3))
+        print(f"{name} = {text}")
 
 
 def _log_problems(graph: Graph, seen: dict[str, tuple]) -> None:

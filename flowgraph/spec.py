@@ -360,7 +360,7 @@ class _Resolver:
         """The node's actual ports for its params; None (and an error at the param at fault) if they fail."""
         try:
             return nt.ports(params)
-        except FlowgraphError as exc:
+        except (FlowgraphError, ValueError, TypeError) as exc:   # a plugin's ports() refusing its params
             # point at the param whose text is at fault (and into it, for a formula)
             bad = next((k for k in nt.params if k in ns.params and isinstance(ns.params[k], str)
                         and getattr(exc, "source", None) == ns.params[k]), None)

@@ -2,7 +2,7 @@
 #   sensor.in (distance, positions) -> integral bend control -> simulated IK (the tendon commands
 #   that tilt the relaxed spine's end plate to that bend, at the stiffness state's pretension) ->
 #   actuator.winder (theta = dL / r -> steps) -> serial.out (targets, latest wins), a status line
-#   every half second and a CSV time series in out/live_track.csv.
+#   every half second (core.format, core.throttle) and a CSV time series in out/live_track.csv.
 #   flowgraph run graphs/live_track.yaml --device mock        (in-process mock board on a pty)
 #   flowgraph run graphs/live_track.yaml --device sim         (the firmware in the AVR emulator)
 #   flowgraph run graphs/live_track.yaml --device /dev/ttyACM0 --ticks 0
@@ -63,13 +63,13 @@ nodes:
     type: serial.out
     params: {device: mock, watchdog_ms: 1000}
     in: {steps: winder.steps}
-  status_row:
-    type: core.expression
-    doc: "[acked commands/s, latency us, errors, distance mm], refreshed every 25 ticks"
-    params: {expr: "[round(r, 1), round(lat * 1e6, 0), err, round(d * 1000, 0)] if n % 25 == 1 else prev"}
-    in: {r: out.rate, lat: out.latency, err: out.errors, d: sense.distance, n: clock.ticks,
-         prev: {from: status_row.result, delay: 1, initial: 0}}
-  status: {type: core.print, params: {label: "link [rate/s, latency us, errors, distance mm]"}, in: {value: status_row.result}}
+  latency_ms: {type: core.expression, params: {expr: "lat * 1000"}, in: {lat: out.latency}}
+  status_text:
+    type: core.format
+    params: {template: "{rate:.0f} commands/s, latency {latency:.2f} ms, {errors} errors, distance {distance:.3f} m"}
+    in: {rate: out.rate, latency: latency_ms.result, errors: out.errors, distance: sense.distance}
+  status_every: {type: core.throttle, doc: a status line every half second, params: {interval: 0.5}, in: {value: status_text.text}}
+  status: {type: core.print, params: {label: link}, in: {value: status_every.result}}
   row:
     type: core.expression
     params: {expr: "[t, p[0], p[1], p[2], b, pre, sp, d, lat]", sp: 0.32}

@@ -4,8 +4,17 @@ from __future__ import annotations
 import textwrap
 
 import pytest
+from hypothesis import HealthCheck, settings
 
 import flowgraph
+
+# Property tests (hypothesis): a small default for every run and CI; a deep run with
+#   python -m pytest tests/test_properties.py --hypothesis-profile=long
+settings.register_profile("default", max_examples=60, deadline=None,
+                          suppress_health_check=[HealthCheck.too_slow])
+settings.register_profile("long", max_examples=5000, deadline=None,
+                          suppress_health_check=[HealthCheck.too_slow])
+settings.load_profile("default")
 
 
 @pytest.fixture

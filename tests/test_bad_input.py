@@ -177,3 +177,10 @@ def test_plugin_load_errors_name_the_file_and_line(tmp_path, source, where, what
         flowgraph.Registry.default([f])
     assert str(info.value).startswith(f"could not load node plugin {f}:{where}: ")
     assert what in str(info.value)
+
+
+def test_a_node_types_ports_refusing_its_params_is_a_located_error(tmp_path, capsys):
+    """ports() of a plugin may raise ValueError for its params: a located error, not a traceback."""
+    f = write(tmp_path / "g.yaml", "flowgraph: 1\nnodes:\n  m: {type: goals.merge, params: {count: 0}}\n")
+    assert main(["validate", str(f)]) == 1
+    assert f"{f}:3:" in capsys.readouterr().err

@@ -486,7 +486,7 @@ def test_nodes_lists_every_core_type_with_ports_and_doc(capsys):
 
 
 def test_nodes_prefix_filter(capsys):
-    rc, out, _ = cli(capsys, "nodes", "core.t")
+    rc, out, _ = cli(capsys, "nodes", "core.ti")
     assert rc == 0
     assert out.splitlines() == ["core.timer  (reset) -> elapsed, ticks  Elapsed time (seconds, the sum of tick dt) "
                                 "and tick count; expires itself every tick."]

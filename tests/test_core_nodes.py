@@ -646,3 +646,53 @@ def test_csv_written_once_per_evaluation_not_per_tick(load, tmp_path):
     g.run(ticks=5)                                # the value never changes: one row
     assert rows_of(out) == [["1", "2"]]
     assert g.get("w.rows") == 1
+
+
+# ------------------------------------------------------------------ format, throttle, printing
+def test_format_makes_a_line_from_a_template(load):
+    g = load("""
+        nodes:
+          r: {type: core.value, params: {value: 402.37}}
+          lat: {type: core.value, params: {value: 0.00196}}
+          p: {type: core.value, params: {value: [12.1, 58758.0, 3.0]}}
+          f:
+            type: core.format
+            params: {template: "{rate:.0f} commands/s, latency {lat:.2e} s, positions {p:.1f}, raw {p}"}
+            in: {rate: r.value, lat: lat.value, p: p.value}
+    """)
+    g.solve()
+    assert g.get("f.text") == ("402 commands/s, latency 1.96e-03 s, positions [12.1, 58758.0, 3.0], "
+                               "raw [12.1, 58758.0, 3.0]")
+
+
+@pytest.mark.parametrize("template, message", [
+    ("{x.__class__}", "must be a name"), ("{x[0]}", "must be a name"), ("{x!r}", "conversions"),
+    ("{x:{y}}", "not a format spec"), ("{", "param 'template'")])
+def test_format_refuses_attribute_access_and_nested_fields(load, template, message):
+    from flowgraph.errors import GraphValidationError
+
+    with pytest.raises(GraphValidationError, match=message):
+        load(f"nodes:\n  f: {{type: core.format, params: {{template: {template!r}}}}}\n")
+
+
+def test_throttle_passes_a_value_at_most_every_interval(load):
+    g = load("""
+        nodes:
+          t: {type: core.timer}
+          th: {type: core.throttle, params: {interval: 0.5}, in: {value: t.ticks}}
+    """)
+    seen = []
+    for _ in range(12):
+        g.run(ticks=1, dt=0.1)
+        seen.append(g.get("th.result"))
+    assert seen == [1, 1, 1, 1, 1, 6, 6, 6, 6, 6, 11, 11]
+
+
+def test_print_shows_numbers_as_people_read_them():
+    import numpy as np
+
+    from flowgraph_nodes.core.nodes import _show
+
+    assert _show(np.array([1.21e1, 5.8758e4, 3.0])) == "[12.1, 58758.0, 3.0]"
+    assert _show(0.04999999999999999) == "0.05"
+    assert _show([0.1, 2, 1e-7]) == "[0.1, 2, 1e-07]"

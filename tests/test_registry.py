@@ -162,8 +162,8 @@ def test_listing_loads_every_plugin_but_not_private_modules(fake_builtins):
 def test_default_registry_knows_the_core_nodes():
     reg = Registry.default()
     assert [n for n in reg.names() if n.startswith("core.")] == [
-        "core.csv_write", "core.expression", "core.list_item", "core.print", "core.range",
-        "core.series", "core.timer", "core.value"]
+        "core.csv_write", "core.expression", "core.format", "core.list_item", "core.print", "core.range",
+        "core.series", "core.throttle", "core.timer", "core.value"]
 
 
 # --------------------------------------------------------------------------
@@ -415,8 +415,8 @@ def test_function_node_with_star_args_is_a_load_error(tmp_path):
 def test_collect_node_types_of_a_module():
     import flowgraph_nodes.core.nodes
     names = sorted(nt.name for nt in collect_node_types(flowgraph_nodes.core.nodes))
-    assert names == ["core.csv_write", "core.expression", "core.list_item", "core.print", "core.range",
-                     "core.series", "core.timer", "core.value"]
+    assert names == ["core.csv_write", "core.expression", "core.format", "core.list_item", "core.print",
+                     "core.range", "core.series", "core.throttle", "core.timer", "core.value"]
 
 
 def test_add_the_same_type_twice_is_fine_but_another_with_its_name_is_not():

@@ -13,7 +13,11 @@ import functools
 import logging
 import math
 import os
+import re
+import string
 from typing import Any, Mapping
+
+import numpy as np
 
 from flowgraph.errors import ExpressionError
 from flowgraph.expr import compile_expression as _compile
@@ -143,9 +147,127 @@ class Print(Node):
 
 
 def _show(value: Any) -> str:
-    if isinstance(value, float):
-        return repr(float(value))   # numpy float64 too: 2.5, not np.float64(2.5)
+    """A value as a person reads it: floats short (2.5, 0.000123), arrays and lists of numbers
+    without numpy's scientific notation, multi-line text as it is."""
+    if isinstance(value, (float, np.floating)):
+        return _number(float(value))
+    if isinstance(value, np.ndarray) and value.dtype.kind in "biuf" and value.ndim <= 2 and value.size <= 1000:
+        return _show(value.tolist())
+    if isinstance(value, (list, tuple)) and all(isinstance(v, (int, float, np.number, list, tuple)) and
+                                                not isinstance(v, bool) for v in value):
+        return "[" + ", ".join(_show(v) if isinstance(v, (list, tuple)) else _number(v) for v in value) + "]"
     return str(value)
+
+
+def _number(v: Any) -> str:
+    """Up to 6 significant digits, positional notation from 1e-4 to 1e9 (so 58758, not 5.8758e+04)."""
+    if isinstance(v, (int, np.integer)) and not isinstance(v, bool):
+        return str(int(v))
+    v = float(v)
+    if not math.isfinite(v) or v == 0.0 or (v.is_integer() and abs(v) < 1e9):
+        return repr(v)                   # 0.0, 5.0, nan: still visibly a float
+    if 1e-4 <= abs(v) < 1e9:
+        text = f"{v:.6f}".rstrip("0").rstrip(".") if abs(v) < 1e3 else f"{v:.{max(0, 6 - len(str(int(abs(v)))))}f}"
+        return text.rstrip("0").rstrip(".") if "." in text else text
+    return f"{v:.6g}"
+
+
+_FIELD_SPEC = re.compile(r"^[<>=^]?[+\- ]?#?0?\d*[,_]?(\.\d+)?[bcdeEfFgGnosxX%]?$")
+
+
+class Format(Node):
+    """A line of text from a template: each ``{name}`` or ``{name:spec}`` is an input (Python's format specs).
+
+    ``template: "{rate:.0f} commands/s, latency {latency:.2f} ms, {errors} errors"`` has the inputs
+    ``rate``, ``latency`` and ``errors``.  A field is a name, with an optional spec such as
+    ``.3f``, ``>8.1f`` or ``,d``; attribute or item access (``{a.b}``, ``{a[0]}``) and conversions
+    are refused, since a template comes from a file.  A list or array is shown as ``[a, b, ...]``
+    with the spec applied to each element; a value without a spec as ``core.print`` shows it.
+    """
+
+    type_name = "core.format"
+    template = Param(type=str, doc="text with {name} or {name:spec} fields, each an input")
+
+    @classmethod
+    def ports(cls, params: Mapping[str, Any]) -> tuple[dict[str, Input], dict[str, Output]]:
+        names: list[str] = []
+        for _, field, spec, conversion in _parse_template(str(params.get("template", ""))):
+            if field is not None and field not in names:
+                names.append(field)
+        inputs = {n: Input(None, name=n, access="list", doc=f"the value of {{{n}}}") for n in names}
+        return inputs, {"text": Output(type=str, name="text", doc="the formatted line")}
+
+    def setup(self) -> None:
+        self.parts = _parse_template(self.params["template"])
+
+    def compute(self, *values: Any) -> str:
+        named = dict(zip(self.ports(self.params)[0], values))
+        out = []
+        for literal, field, spec, _ in self.parts:
+            out.append(literal)
+            if field is not None:
+                out.append(_formatted(named[field], spec))
+        return "".join(out)
+
+
+def _parse_template(template: str) -> list[tuple[str, str | None, str, None]]:
+    """The template's (literal, field, spec) parts; fields are names and specs are plain format specs."""
+    try:
+        parts = list(string.Formatter().parse(template))
+    except ValueError as exc:
+        raise ValueError(f"param 'template': {exc}") from None
+    out = []
+    for literal, field, spec, conversion in parts:
+        if field is not None:
+            if not field.isidentifier():
+                raise ValueError(f"param 'template': field {{{field}}} must be a name (no attribute or item access)")
+            if conversion:
+                raise ValueError(f"param 'template': field {{{field}!{conversion}}}: conversions are not supported")
+            if spec and not _FIELD_SPEC.match(spec):
+                raise ValueError(f"param 'template': field {{{field}:{spec}}}: not a format spec")
+        out.append((literal, field, spec or "", None))
+    return out
+
+
+def _formatted(value: Any, spec: str) -> str:
+    if not spec:
+        return _show(value)
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_formatted(v, spec) for v in value) + "]"
+    try:
+        return format(value, spec)
+    except (TypeError, ValueError):
+        return _show(value)
+
+
+class Throttle(Node):
+    """Pass a value on at most every ``interval`` seconds of ticks; in between, hold the last one passed.
+
+    For a status line every half second in a 50 Hz loop.  The first value passes at once.
+    """
+
+    type_name = "core.throttle"
+    interval = Param(1.0, type=float, unit="s", doc="least time between two values passed on")
+    value = Input(None, access="list", doc="the value to pass on")
+    result = Output(doc="the last value passed on")
+
+    def setup(self) -> None:
+        if not self.params["interval"] >= 0:
+            raise ValueError(f"param 'interval': must be >= 0, got {self.params['interval']}")
+        self.since = math.inf
+        self.held: Any = None
+
+    def tick(self, dt: float) -> bool:
+        self.since += dt
+        return self.since >= self.params["interval"]
+
+    def compute(self, value: Any) -> Any:
+        if self.since >= self.params["interval"]:
+            self.held = value
+            self.since = 0.0
+        return self.held
 
 
 class CsvWrite(Node):
