@@ -17,6 +17,21 @@ settings.register_profile("long", max_examples=5000, deadline=None,
 settings.load_profile("default")
 
 
+def pytest_addoption(parser):
+    parser.addoption("--all", action="store_true",
+                     help="also run the tests marked slow or emulator (CI runs everything: the README's test command)")
+
+
+def pytest_collection_modifyitems(config, items):
+    """The default run leaves out what is marked slow or emulator (under 2 minutes); --all runs everything."""
+    if config.getoption("--all") or config.option.markexpr:
+        return
+    skip = pytest.mark.skip(reason="slow or emulator: run with --all (CI does)")
+    for item in items:
+        if "slow" in item.keywords or "emulator" in item.keywords:
+            item.add_marker(skip)
+
+
 @pytest.fixture
 def load():
     """flowgraph.load of dedented YAML text (``flowgraph: 1`` prepended) or a path; every graph is closed afterwards."""

@@ -30,7 +30,11 @@ def test_example_validates(path, capsys):
     assert capsys.readouterr().out == f"{path}: ok\n"
 
 
-@pytest.mark.parametrize("path", GRAPHS, ids=lambda p: p.name)
+SLOW_EXAMPLES = {"stiffness_states.yaml", "strain_sweep.yaml", "live_strain.yaml"}   # 5 to 11 s each
+
+
+@pytest.mark.parametrize("path", [pytest.param(p, marks=pytest.mark.slow) if p.name in SLOW_EXAMPLES else p
+                                  for p in GRAPHS], ids=lambda p: p.name)
 def test_example_runs_without_node_errors(path, scratch):
     g = flowgraph.load(scratch / path.name)
     ticks = g.spec.run.ticks or 1

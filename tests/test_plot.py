@@ -382,6 +382,7 @@ def sweep_graph(path, *, extra: str = "", strains=None, labels="[L1, L2, L3, sad
         """
 
 
+@pytest.mark.slow
 def test_strain_node_writes_png_and_svg_of_the_whole_sweep(load, tmp_path, recorded):
     g = load(sweep_graph(tmp_path / "figs" / "strain"))
     g.solve()
@@ -440,6 +441,7 @@ def test_strain_node_validation_errors_name_the_port(load, tmp_path, strains, la
     assert st.state == "error" and message in st.message
 
 
+@pytest.mark.slow
 def test_strain_node_nan_strains_are_allowed(load, tmp_path):
     a, b, s = shuffled_grid()
     s[[0, 5], 1] = np.nan
@@ -449,6 +451,7 @@ def test_strain_node_nan_strains_are_allowed(load, tmp_path):
     png_size(tmp_path / "s.png")
 
 
+@pytest.mark.slow
 def test_strain_node_relative_path_is_relative_to_the_graph_file(load, tmp_path, monkeypatch):
     folder = tmp_path / "project"
     folder.mkdir()
@@ -464,6 +467,7 @@ def test_strain_node_relative_path_is_relative_to_the_graph_file(load, tmp_path,
     assert list(elsewhere.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_strain_node_failed_render_keeps_the_previous_image(load, tmp_path, monkeypatch):
     from matplotlib.figure import Figure
 
@@ -509,6 +513,7 @@ def live_graph(path, *, extra: str = "") -> str:
         """
 
 
+@pytest.mark.slow
 def test_live_mode_appends_one_sample_per_compute_and_rewrites(load, tmp_path, recorded):
     g = load(live_graph(tmp_path / "live"))
     inodes = []
@@ -610,6 +615,7 @@ def test_live_mode_select_matching_nothing_is_an_error(load, tmp_path):
 # plot.workspace in graphs
 # --------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_workspace_node_writes_both_states(load, tmp_path):
     text = f"""
         nodes:
@@ -644,6 +650,7 @@ def test_workspace_node_writes_both_states(load, tmp_path):
     png_size(tmp_path / "rom.png")                               # the previous image is still there
 
 
+@pytest.mark.slow
 def test_live_mode_in_the_background_never_holds_up_a_tick(load, tmp_path, monkeypatch):
     """A slow figure (0.3 s) drawn in the worker: each tick returns at once, the newest history is drawn,
     and at close the last figure, with every sample, is on disk."""

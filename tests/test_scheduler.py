@@ -422,6 +422,7 @@ def test_setting_a_param_rebuilds_only_that_node():
     assert g.get("e.result") == 30.0
 
 
+@pytest.mark.slow
 def test_a_chain_of_100000_nodes_solves_without_recursion():
     n = 100_000
     nodes: dict[str, Any] = {"head": {"type": "core.value", "params": {"value": 0.0}}}
