@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -106,6 +107,7 @@ def core_graphs(draw):
     return {"flowgraph": 1, "nodes": nodes}
 
 
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")     # numpy's nan/inf warnings on arrays, as documented
 @given(core_graphs())
 def test_random_core_graphs_never_raise_out_of_solve(data):
     try:
@@ -127,6 +129,7 @@ TOKENS = ["x", "y", "1", "2", "0", "-1", "2.5", "1e308", "pi", "nan", "inf", "+"
           "round", "4096", "64"]
 
 
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
 @given(st.lists(st.sampled_from(TOKENS), max_size=25),
        st.one_of(st.integers(-10**30, 10**30), st.floats(), st.lists(st.floats(), max_size=3)),
        st.one_of(st.integers(-100, 100), st.floats()))
