@@ -26,6 +26,7 @@ from __future__ import annotations
 import copy
 import difflib
 import heapq
+import functools
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -94,7 +95,8 @@ class GraphSpec:
 
     @property
     def base_dir(self) -> str:
-        return str(Path(self.path).resolve().parent) if self.path else os.getcwd()
+        """The graph file's folder (relative paths in params are relative to it); the working folder without a file."""
+        return _folder_of(os.path.abspath(self.path)) if self.path else os.getcwd()
 
     def where(self, *path: Any, key: bool = False) -> Location:
         if self.source is None:
@@ -196,6 +198,13 @@ def read_graph(source: str | os.PathLike[str], text: str | None = None) -> Graph
     with gc_paused():
         data, smap = parse_yaml(text, path)
         return parse_graph(data, smap, real_path)
+
+
+@functools.lru_cache(maxsize=256)
+def _folder_of(path: str) -> str:
+    """The folder of an absolute path, symlinks resolved, once per file (Path.resolve() per node was
+    0.3 s of a 10,000-node graph's 1 s build)."""
+    return str(Path(path).resolve().parent)
 
 
 def decode_source(data: bytes, path: str) -> str:
