@@ -144,6 +144,63 @@ for _tag, _regexp in ((_NULL, _NULL_RE), (_BOOL, _BOOL_RE), (_INT, _INT_RE),
     _Loader.add_implicit_resolver(_tag, _regexp, None)
 
 
+if getattr(yaml, "__with_libyaml__", False):
+    from yaml.cyaml import CParser as _CParser
+
+    class _FastLoader(_CParser, yaml.resolver.BaseResolver):
+        """libyaml's scanner, parser and composer (C) with the same YAML 1.2 core resolution.
+
+        Used for documents without anchors or tags (``&`` and ``!`` absent), where it composes the
+        same node tree, marks included, four times faster than the pure-Python composer; the
+        others take :class:`_Loader`, which records where aliases are used and refuses duplicate
+        anchors with a better message.
+        """
+
+        yaml_implicit_resolvers = _Loader.yaml_implicit_resolvers
+
+        def __init__(self, stream: str):
+            _CParser.__init__(self, stream)
+            yaml.resolver.BaseResolver.__init__(self)
+            self.alias_marks: dict[tuple[int, int], Mark] = {}
+else:  # pragma: no cover - PyYAML built without libyaml
+    _FastLoader = None  # type: ignore[assignment,misc]
+
+
+def _compose(text: str, filename: str, fast: bool) -> tuple[Node | None, dict[tuple[int, int], Mark]]:
+    """The document's node tree and the marks of its aliases' uses; syntax errors raised located.
+
+    libyaml composes documents without anchors or tags; any problem it meets is composed again
+    by PyYAML's own composer, whose messages (and ours about anchors) the errors then carry.
+    """
+    use_c = fast and _FastLoader is not None and "&" not in text and "!" not in text
+    try:
+        loader = _FastLoader(text) if use_c else _Loader(text)
+    except ReaderError as exc:
+        _reader_error(filename, text, exc)
+    try:
+        try:
+            root = loader.get_node() if loader.check_node() else None
+            if loader.check_node():
+                if use_c:
+                    return _compose(text, filename, fast=False)
+                mark = loader.peek_event().start_mark
+                _raise(filename, "a graph file must hold a single YAML document, but a "
+                       "second one starts here", mark.line + 1, mark.column + 1)
+        except (ReaderError, MarkedYAMLError, RecursionError):
+            if use_c:
+                return _compose(text, filename, fast=False)
+            raise
+        return root, loader.alias_marks
+    except ReaderError as exc:
+        _reader_error(filename, text, exc)
+    except MarkedYAMLError as exc:
+        _syntax_error(filename, exc)
+    except RecursionError:
+        _raise(filename, "could not parse YAML: the document is nested too deeply")
+    finally:
+        loader.dispose()
+
+
 # --------------------------------------------------------------------------- #
 # Source map
 # --------------------------------------------------------------------------- #
@@ -168,8 +225,10 @@ class SourceMap:
         *,
         entries: dict[int, _Entries] | None = None,
         alias_marks: dict[tuple[int, int], Mark] | None = None,
+        text: str | None = None,
     ):
         self.filename = filename
+        self._text = text             # for marks without a buffer (libyaml's)
         self._root = root
         self._entries: dict[int, _Entries] = entries if entries is not None else {}
         self._alias_marks = alias_marks if alias_marks is not None else {}
@@ -227,9 +286,12 @@ class SourceMap:
         if not isinstance(node, ScalarNode) or node.start_mark.line != node.end_mark.line:
             return where
         buffer = getattr(node.start_mark, "buffer", None)
-        if not buffer:
+        if buffer:
+            raw = buffer[node.start_mark.pointer:node.end_mark.pointer]
+        elif self._text is not None:
+            raw = self._text[node.start_mark.index:node.end_mark.index]
+        else:
             return where
-        raw = buffer[node.start_mark.pointer:node.end_mark.pointer]
         quoted = node.style in ("'", '"')
         text = raw[1:-1] if quoted else raw
         if text != node.value or where.line != node.start_mark.line + 1 or not 0 <= offset <= len(text):
@@ -458,27 +520,7 @@ def parse_yaml(
     :class:`GraphValidationError` holding every problem found (a syntax error is
     always reported alone).
     """
-    try:
-        loader = _Loader(text)
-    except ReaderError as exc:
-        _reader_error(filename, text, exc)
-    try:
-        try:
-            root = loader.get_node() if loader.check_node() else None
-            if loader.check_node():
-                mark = loader.peek_event().start_mark
-                _raise(filename, "a graph file must hold a single YAML document, but a "
-                       "second one starts here", mark.line + 1, mark.column + 1)
-        except ReaderError as exc:
-            _reader_error(filename, text, exc)
-        except MarkedYAMLError as exc:
-            _syntax_error(filename, exc)
-        except RecursionError:
-            _raise(filename, "could not parse YAML: the document is nested too deeply")
-        alias_marks = loader.alias_marks
-    finally:
-        loader.dispose()
-
+    root, alias_marks = _compose(text, filename, fast=True)
     if root is None:
         return None, SourceMap(filename)
     builder = _Constructor(filename, max_nodes)
@@ -492,4 +534,4 @@ def parse_yaml(
     if builder.errors:
         raise GraphValidationError(
             sorted(builder.errors, key=lambda e: (e.location.line, e.location.col)))
-    return data, SourceMap(filename, root, entries=builder.entries, alias_marks=alias_marks)
+    return data, SourceMap(filename, root, entries=builder.entries, alias_marks=alias_marks, text=text)
