@@ -1,17 +1,19 @@
 """A small, safe math language for ``core.expression`` nodes.
 
-Graph files are untrusted, so formulas are never handed to Python's ``eval``,
+Graph files are untrusted, so formula text is never handed to Python's ``eval``,
 ``exec`` or ``compile``.  Instead a formula goes through three stages:
 
 1. a tokenizer (one regular expression, ASCII only);
 2. a Pratt (precedence-climbing) parser that builds a small syntax tree and
    rejects everything outside the grammar below with an
    :class:`~flowgraph.errors.ExpressionError` carrying the 0-based offset;
-3. a compiler that turns the tree into nested Python closures.  Constant
-   sub-trees are folded, and the common shapes (``x + 1``, ``2 * x``, ``x * y``,
-   ``sin(x)``, ...) become a single small closure around an ``operator``
-   C function, with a fixed number of positional parameters for up to three
-   variables (``*args`` above that).  :attr:`Expression.fn` is that closure.
+3. a compiler that folds constant sub-trees and writes the tree as the source of one
+   small Python function.  That source is made only of the compiler's own words:
+   variables are the parameters ``v0 v1 ...``, constants ``k0 ...`` and functions
+   ``f0 ...`` are bound from tuples, operators are fixed spellings; it is checked
+   for anything else before Python compiles it, once per *shape* (``x * 2`` and
+   ``y * 7`` share one).  A formula then runs as one Python frame, not a closure
+   per operator.  :attr:`Expression.fn` is that function.
 
 The only things a formula can reach are the operators below, the functions in
 :data:`FUNCTIONS` and the constants in :data:`CONSTANTS`; there is no attribute
@@ -764,194 +766,20 @@ class _Parser:
 
 
 # --------------------------------------------------------------------------
-# Closure factories
+# Lazy constructs
 # --------------------------------------------------------------------------
-# Every compiled closure takes the expression's variables as positional
-# arguments.  _Kit's closures use *s and so work for any number of variables;
-# _Kit1/2/3 override the frequent shapes with fixed-arity closures, which
-# avoids packing *args and saves one Python frame per node wherever the
-# operand is a variable (x*y with two variables is operator.mul itself).
-# Naming: f_vk = f(variable, constant), f_F = f(closure), etc.
+# Conditionals, and/or and chained comparisons evaluate their operands on demand (only the
+# taken branch on scalars), so they are closures over their operands' functions; every such
+# function takes the expression's variables positionally (``*s``).
 
 
 def _const_fn(k: Any) -> Callable[..., Any]:
     return lambda *s: k
 
 
-class _Kit:
-    def var(self, i: int) -> Callable[..., Any]:
-        return lambda *s: s[i]
+def _var_fn(i: int) -> Callable[..., Any]:
+    return lambda *s: s[i]
 
-    def f_v(self, f, i):
-        return lambda *s: f(s[i])
-
-    def f_F(self, f, X):
-        return lambda *s: f(X(*s))
-
-    def f_vk(self, f, i, k):
-        return lambda *s: f(s[i], k)
-
-    def f_kv(self, f, k, i):
-        return lambda *s: f(k, s[i])
-
-    def f_vv(self, f, i, j):
-        return lambda *s: f(s[i], s[j])
-
-    def f_Fk(self, f, X, k):
-        return lambda *s: f(X(*s), k)
-
-    def f_kF(self, f, k, Y):
-        return lambda *s: f(k, Y(*s))
-
-    def f_FF(self, f, X, Y):
-        return lambda *s: f(X(*s), Y(*s))
-
-    def guard(self, g):
-        """Wrap a root closure so that its arguments are coerced first."""
-        def fn(*s):
-            for v in s:
-                if type(v) not in _SCALAR:
-                    return g(*map(_coerce, s))
-            return g(*s)
-        return fn
-
-
-class _Kit1(_Kit):
-    def var(self, i):
-        return lambda a: a
-
-    def f_v(self, f, i):
-        return f
-
-    def f_F(self, f, X):
-        return lambda a: f(X(a))
-
-    def f_vk(self, f, i, k):
-        return lambda a: f(a, k)
-
-    def f_kv(self, f, k, i):
-        return lambda a: f(k, a)
-
-    def f_vv(self, f, i, j):
-        return lambda a: f(a, a)
-
-    def f_Fk(self, f, X, k):
-        return lambda a: f(X(a), k)
-
-    def f_kF(self, f, k, Y):
-        return lambda a: f(k, Y(a))
-
-    def f_FF(self, f, X, Y):
-        return lambda a: f(X(a), Y(a))
-
-    def guard(self, g):
-        return lambda a: g(a if type(a) in _SCALAR else _coerce(a))
-
-    # Root closures with the argument check inlined, saving the guard's frame
-    # for the hottest shapes; keyed by the kinds of the operands.
-    @staticmethod
-    def checked(f, parts):
-        shape = "".join(p.kind for p in parts)
-        if shape == "v":
-            return lambda a: f(a if type(a) in _SCALAR else _coerce(a))
-        if shape == "f":
-            X = parts[0].fn
-            return lambda a: f(X(a if type(a) in _SCALAR else _coerce(a)))
-        if shape == "vk":
-            k = parts[1].value
-            return lambda a: f(a if type(a) in _SCALAR else _coerce(a), k)
-        if shape == "kv":
-            k = parts[0].value
-            return lambda a: f(k, a if type(a) in _SCALAR else _coerce(a))
-        if shape == "fk":
-            X, k = parts[0].fn, parts[1].value
-            return lambda a: f(X(a if type(a) in _SCALAR else _coerce(a)), k)
-        if shape == "kf":
-            k, Y = parts[0].value, parts[1].fn
-            return lambda a: f(k, Y(a if type(a) in _SCALAR else _coerce(a)))
-        return None
-
-
-class _Kit2(_Kit):
-    def var(self, i):
-        return (lambda a, b: a) if i == 0 else (lambda a, b: b)
-
-    def f_v(self, f, i):
-        return (lambda a, b: f(a)) if i == 0 else (lambda a, b: f(b))
-
-    def f_F(self, f, X):
-        return lambda a, b: f(X(a, b))
-
-    def f_vk(self, f, i, k):
-        return (lambda a, b: f(a, k)) if i == 0 else (lambda a, b: f(b, k))
-
-    def f_kv(self, f, k, i):
-        return (lambda a, b: f(k, a)) if i == 0 else (lambda a, b: f(k, b))
-
-    def f_vv(self, f, i, j):
-        if (i, j) == (0, 1):
-            return f
-        if (i, j) == (1, 0):
-            return lambda a, b: f(b, a)
-        return (lambda a, b: f(a, a)) if i == 0 else (lambda a, b: f(b, b))
-
-    def f_Fk(self, f, X, k):
-        return lambda a, b: f(X(a, b), k)
-
-    def f_kF(self, f, k, Y):
-        return lambda a, b: f(k, Y(a, b))
-
-    def f_FF(self, f, X, Y):
-        return lambda a, b: f(X(a, b), Y(a, b))
-
-    def guard(self, g):
-        def fn(a, b):
-            if type(a) in _SCALAR and type(b) in _SCALAR:
-                return g(a, b)
-            return g(_coerce(a), _coerce(b))
-        return fn
-
-
-class _Kit3(_Kit):
-    def var(self, i):
-        return ((lambda a, b, c: a), (lambda a, b, c: b), (lambda a, b, c: c))[i]
-
-    def f_v(self, f, i):
-        return ((lambda a, b, c: f(a)), (lambda a, b, c: f(b)), (lambda a, b, c: f(c)))[i]
-
-    def f_F(self, f, X):
-        return lambda a, b, c: f(X(a, b, c))
-
-    def f_vk(self, f, i, k):
-        return ((lambda a, b, c: f(a, k)), (lambda a, b, c: f(b, k)),
-                (lambda a, b, c: f(c, k)))[i]
-
-    def f_kv(self, f, k, i):
-        return ((lambda a, b, c: f(k, a)), (lambda a, b, c: f(k, b)),
-                (lambda a, b, c: f(k, c)))[i]
-
-    def f_Fk(self, f, X, k):
-        return lambda a, b, c: f(X(a, b, c), k)
-
-    def f_kF(self, f, k, Y):
-        return lambda a, b, c: f(k, Y(a, b, c))
-
-    def f_FF(self, f, X, Y):
-        return lambda a, b, c: f(X(a, b, c), Y(a, b, c))
-
-    def guard(self, g):
-        def fn(a, b, c):
-            if type(a) in _SCALAR and type(b) in _SCALAR and type(c) in _SCALAR:
-                return g(a, b, c)
-            return g(_coerce(a), _coerce(b), _coerce(c))
-        return fn
-
-
-_KITS: dict[int, _Kit] = {1: _Kit1(), 2: _Kit2(), 3: _Kit3()}
-_GENERIC_KIT = _Kit()
-
-
-# Lazy nodes (only the taken branch is evaluated on scalars) use *s closures.
 
 def _if_fn(C, A, B):
     def fn(*s):
@@ -1005,17 +833,12 @@ def _compare_fn(ops, operands):
     return fn
 
 
-def _apply_n(f, Xs):
-    return lambda *s: f(*[X(*s) for X in Xs])
-
-
-def _chain_fn(Xs, ops):
-    first, rest = Xs[0], tuple(zip(ops, Xs[1:]))
-
-    def fn(*s):
-        acc = first(*s)
-        for op, X in rest:
-            acc = op(acc, X(*s))
+def _fold_chain(ops: tuple[Callable[[Any, Any], Any], ...]) -> Callable[[tuple], Any]:
+    """A long ``x0 op1 x1 op2 ...`` (past :data:`_MAX_INFIX` terms) from its operands' values."""
+    def fn(values: tuple) -> Any:
+        acc = values[0]
+        for op, x in zip(ops, values[1:]):
+            acc = op(acc, x)
         return acc
     return fn
 
@@ -1023,18 +846,35 @@ def _chain_fn(Xs, ops):
 # --------------------------------------------------------------------------
 # Compiler
 # --------------------------------------------------------------------------
+# The tree is compiled to the text of one small Python function, which Python compiles once
+# per *shape*.  No text of the formula ever reaches that source: variables are the generated
+# parameters ``v0 v1 ...``, constants ``k0 k1 ...`` and functions ``f0 f1 ...`` are cells bound
+# from tuples, and operators are the fixed spellings of _INFIX.  So ``x * 2`` and ``y * 7``
+# share one compiled shape, a generated graph of 100,000 formulas compiles a handful, and a
+# node's formula runs as one Python frame instead of a closure per operator.
+
+#: Operators written infix in the generated source: exactly ``operator``'s functions.
+_INFIX: dict[Callable[..., Any], str] = {
+    operator.add: "+", operator.sub: "-", operator.mul: "*", operator.truediv: "/",
+    operator.floordiv: "//", operator.mod: "%", operator.lt: "<", operator.le: "<=",
+    operator.gt: ">", operator.ge: ">=", operator.eq: "==", operator.ne: "!=",
+}
+_PREFIX: dict[Callable[..., Any], str] = {operator.neg: "-", operator.pos: "+"}
+#: Longer chains are folded by a loop (Python's own compiler recurses on nested operators).
+_MAX_INFIX = 32
+#: The only words generated source contains, beside the names v0 k0 f0 ... (checked before compiling).
+_GENERATED_WORDS = frozenset(("def", "make", "S", "C", "k", "f", "fn", "if", "or", "not", "in", "type",
+                              "return"))
 
 
 class _Compiled:
-    """A compiled sub-tree: kind 'k' (constant ``value``), 'v' (variable number
-    ``value``) or 'f' (closure ``fn``; for eager applications also the function
-    ``f`` and its compiled operands ``parts``, so the root can specialise)."""
+    """A compiled sub-tree: kind 'k' (constant ``value``), 'v' (variable number ``value``),
+    'e' (Python source ``value`` over the generated names)."""
 
-    __slots__ = ("kind", "value", "fn", "f", "parts")
+    __slots__ = ("kind", "value")
 
-    def __init__(self, kind: str, value: Any = None, fn: Any = None, f: Any = None,
-                 parts: list[_Compiled] | None = None):
-        self.kind, self.value, self.fn, self.f, self.parts = kind, value, fn, f, parts
+    def __init__(self, kind: str, value: Any):
+        self.kind, self.value = kind, value
 
 
 def _try_fold(thunk: Callable[[], Any]) -> _Compiled | None:
@@ -1047,109 +887,147 @@ def _try_fold(thunk: Callable[[], Any]) -> _Compiled | None:
         return None
 
 
+#: Generated source -> its compiled ``make``; emptied when full (shapes are few in practice).
+_SHAPES: dict[str, Callable[..., Callable[..., Any]]] = {}
+_MAX_SHAPES = 4096
+
+
+def _maker(source: str) -> Callable[..., Callable[..., Any]]:
+    """Compile the generated ``source`` (defining ``make``) once per shape."""
+    make = _SHAPES.get(source)
+    if make is None:
+        # defence in depth: the compiler writes only its own words and the generated names
+        for word in re.findall(r"[A-Za-z_][A-Za-z_0-9]*", source):
+            if word not in _GENERATED_WORDS and not re.fullmatch(r"[vkf][0-9]+", word):
+                raise AssertionError(f"generated expression source holds {word!r}")
+        namespace: dict[str, Any] = {"__builtins__": {"type": type}}
+        exec(compile(source, "<flowgraph expression>", "exec"), namespace)
+        if len(_SHAPES) >= _MAX_SHAPES:
+            _SHAPES.clear()
+        make = _SHAPES[source] = namespace["make"]
+    return make
+
+
 class _Compiler:
+    """Compiles one function of ``nvars`` positional variables; collects its constants and functions."""
+
     def __init__(self, nvars: int):
-        self.kit = _KITS.get(nvars, _GENERIC_KIT)
+        self.nvars = nvars
+        self.consts: list[Any] = []
+        self.funcs: list[Callable[..., Any]] = []
 
-    def closure(self, c: _Compiled) -> Callable[..., Any]:
+    # -- leaves and operands ------------------------------------------------
+    def text(self, c: _Compiled) -> str:
         if c.kind == "k":
-            return _const_fn(c.value)
+            self.consts.append(c.value)
+            return f"k{len(self.consts) - 1}"
         if c.kind == "v":
-            return self.kit.var(c.value)
-        return c.fn
+            return f"v{c.value}"
+        return c.value
 
+    def func(self, f: Callable[..., Any]) -> str:
+        for i, g in enumerate(self.funcs):
+            if g is f:
+                return f"f{i}"
+        self.funcs.append(f)
+        return f"f{len(self.funcs) - 1}"
+
+    def call(self, f: Callable[..., Any], args: list[str]) -> _Compiled:
+        return _Compiled("e", f"{self.func(f)}({', '.join(args)})")
+
+    def closure(self, node: _Node) -> tuple[_Compiled, Callable[..., Any]]:
+        """A lazy operand: compiled on its own into a function of all the variables."""
+        sub = _Compiler(self.nvars)
+        c = sub.compile(node)
+        if c.kind == "k":
+            return c, _const_fn(c.value)
+        if c.kind == "v":
+            return c, _var_fn(c.value)
+        return c, sub.function(c, guard=False)
+
+    # -- the tree -----------------------------------------------------------
     def compile(self, node: _Node) -> _Compiled:
         kind = node.kind
         if kind == "const":
             return _Compiled("k", node.value)
         if kind == "var":
             return _Compiled("v", node.value)
-        parts = [self.compile(a) for a in node.args]
         if kind == "apply":
-            return self.apply(node.value, parts)
+            return self.apply(node.value, [self.compile(a) for a in node.args])
         if kind == "chain":
-            return self.chain(node.value[1], parts)
+            return self.chain(node.value[1], [self.compile(a) for a in node.args])
+        compiled = [self.closure(a) for a in node.args]
+        parts = [c for c, _ in compiled]
+        fns = [fn for _, fn in compiled]
         if kind == "if":
             cond, then, orelse = parts
             if cond.kind == "k" and not isinstance(cond.value, np.ndarray):
-                return then if cond.value else orelse
-            fn = _if_fn(*map(self.closure, parts))
+                return self.compile(node.args[1] if cond.value else node.args[2])
+            fn = _if_fn(*fns)
         elif kind in ("and", "or"):
             left = parts[0]
             # A constant scalar left operand that decides the result: fold.
             if left.kind == "k" and not isinstance(left.value, np.ndarray) \
                     and bool(left.value) == (kind == "or"):
                 return left
-            fn = (_and_fn if kind == "and" else _or_fn)(*map(self.closure, parts))
+            fn = (_and_fn if kind == "and" else _or_fn)(*fns)
         else:  # compare chain
-            fn = _compare_fn(node.value, [self.closure(p) for p in parts])
+            fn = _compare_fn(node.value, fns)
         if all(p.kind == "k" for p in parts):
-            return _try_fold(fn) or _Compiled("f", fn=fn)
-        return _Compiled("f", fn=fn)
+            folded = _try_fold(fn)
+            if folded is not None:
+                return folded
+        return self.call(fn, [f"v{i}" for i in range(self.nvars)])
 
     def chain(self, ops: list[Callable[..., Any]], parts: list[_Compiled]) -> _Compiled:
-        """x0 op1 x1 op2 x2 ...: two operands take apply's fast paths; more loop, left to right."""
+        """x0 op1 x1 op2 x2 ... (one precedence, left to right)."""
         if len(parts) == 2:
             return self.apply(ops[0], parts)
-        fn = _chain_fn([self.closure(p) for p in parts], ops)
         if all(p.kind == "k" for p in parts):
-            return _try_fold(fn) or _Compiled("f", fn=fn)
-        return _Compiled("f", fn=fn)
+            folded = _try_fold(lambda: _fold_chain(tuple(ops))(tuple(p.value for p in parts)))
+            if folded is not None:
+                return folded
+        if len(parts) > _MAX_INFIX or any(op not in _INFIX for op in ops):
+            return self.call(_fold_chain(tuple(ops)), [f"({', '.join(self.text(p) for p in parts)},)"])
+        terms = [self.text(parts[0])]
+        for op, p in zip(ops, parts[1:]):
+            terms += [_INFIX[op], self.text(p)]
+        return _Compiled("e", f"({' '.join(terms)})")
 
     def apply(self, f: Callable[..., Any], parts: list[_Compiled]) -> _Compiled:
         if all(p.kind == "k" for p in parts):
             folded = _try_fold(lambda: f(*[p.value for p in parts]))
             if folded is not None:
                 return folded
-        kit, n = self.kit, len(parts)
-        if n == 1:
-            (x,) = parts
-            if x.kind == "v":
-                fn = kit.f_v(f, x.value)
-            else:
-                fn = kit.f_F(f, self.closure(x))
-        elif n == 2:
-            x, y = parts
-            kx, ky = x.kind, y.kind
-            if kx == "v" and ky == "k":
-                fn = kit.f_vk(f, x.value, y.value)
-            elif kx == "k" and ky == "v":
-                fn = kit.f_kv(f, x.value, y.value)
-            elif kx == "v" and ky == "v":
-                fn = kit.f_vv(f, x.value, y.value)
-            elif ky == "k":
-                fn = kit.f_Fk(f, self.closure(x), y.value)
-            elif kx == "k":
-                fn = kit.f_kF(f, x.value, self.closure(y))
-            else:
-                fn = kit.f_FF(f, self.closure(x), self.closure(y))
-        else:
-            live = [i for i, p in enumerate(parts) if p.kind != "k"]
-            if len(live) == 1:
-                # e.g. clip(x, 0, 1): bind the constants, then it is f(x)
-                i = live[0]
-                pre = tuple(p.value for p in parts[:i])
-                post = tuple(p.value for p in parts[i + 1:])
-                return self.apply(lambda x: f(*pre, x, *post), [parts[i]])
-            fn = _apply_n(f, [self.closure(p) for p in parts])
-        return _Compiled("f", fn=fn, f=f, parts=parts)
+        if len(parts) == 2 and f in _INFIX:
+            return _Compiled("e", f"({self.text(parts[0])} {_INFIX[f]} {self.text(parts[1])})")
+        if len(parts) == 1 and f in _PREFIX:
+            return _Compiled("e", f"({_PREFIX[f]}{self.text(parts[0])})")
+        return self.call(f, [self.text(p) for p in parts])
 
-    def root(self, node: _Node, nvars: int) -> Callable[..., Any]:
+    # -- the function -------------------------------------------------------
+    def function(self, c: _Compiled, guard: bool) -> Callable[..., Any]:
+        """The Python function computing ``c``; ``guard``: coerce non-scalar arguments first."""
+        body = self.text(c)
+        params = [f"v{i}" for i in range(self.nvars)]
+        lines = [f"def make(S, C, k, f):"]
+        for prefix, items in (("k", self.consts), ("f", self.funcs)):
+            if items:
+                lines.append(f"    {', '.join(f'{prefix}{i}' for i in range(len(items)))}, = {prefix}")
+        lines.append(f"    def fn({', '.join(params)}):")
+        if guard and params:
+            lines.append(f"        if {' or '.join(f'type({p}) not in S' for p in params)}:")
+            lines += [f"            {p} = C({p})" for p in params]
+        lines += [f"        return {body}", "    return fn", ""]
+        source = "\n".join(lines)
+        return _maker(source)(_SCALAR, _coerce, tuple(self.consts), tuple(self.funcs))
+
+    def root(self, node: _Node) -> Callable[..., Any]:
         c = self.compile(node)
         if c.kind == "k":
             k = c.value
-            return (lambda: k) if nvars == 0 else _const_fn(k)
-        if nvars == 0:
-            return c.fn  # an unfoldable constant expression, e.g. 1/0
-        if c.kind == "v":
-            if nvars == 1:
-                return lambda a: a if type(a) in _SCALAR else _coerce(a)
-            return self.kit.guard(self.kit.var(c.value))
-        if nvars == 1 and c.f is not None:
-            fn = _Kit1.checked(c.f, c.parts)
-            if fn is not None:
-                return fn
-        return self.kit.guard(c.fn)
+            return (lambda: k) if self.nvars == 0 else _const_fn(k)
+        return self.function(c, guard=True)
 
 
 # --------------------------------------------------------------------------
@@ -1215,5 +1093,5 @@ def compile_expression(source: str) -> Expression:
     parser = _Parser(source)
     tree = parser.parse()
     nvars = len(parser.variables)
-    fn = _Compiler(nvars).root(tree, nvars)
+    fn = _Compiler(nvars).root(tree)
     return Expression(source, parser.variables, fn)

@@ -6,7 +6,7 @@ test*, never by the module), from :mod:`math` and from numpy.
 from __future__ import annotations
 
 import ast
-import builtins
+import re
 import math
 import pickle
 import random
@@ -742,11 +742,25 @@ def test_unsafe_constructs_are_refused(source):
         compile_expression(source)
 
 
-def test_no_python_eval_exec_or_compile_is_used(monkeypatch):
-    def forbidden(*args, **kwargs):
-        raise AssertionError("the expression module must not use eval/exec/compile")
+def test_formula_text_never_reaches_generated_python():
+    """A formula compiles to Python source made only of generated names (v0 k0 f0 ...) and fixed
+    operators: none of the formula's own text (names, numbers, functions) is in it."""
+    from flowgraph import expr as X
 
-    for name in ("eval", "exec", "compile"):
-        monkeypatch.setattr(builtins, name, forbidden)
-    expr = compile_expression("x * y + sin(z) if x > 0 else [1, 2][0]")
-    assert expr(2, 3, 0.0) == 6.0
+    X._SHAPES.clear()
+    expr = compile_expression("secret_name * 12345.5 + sqrt(other_var) if secret_name > 0 "
+                              "else [1, 2][0] - (a < b < c) + abs(-secret_name) ** 2")
+    assert expr(2, 4, 1, 2, 3) == 2 * 12345.5 + 2.0
+    sources = "\n".join(X._SHAPES)
+    assert sources
+    for word in ("secret_name", "other_var", "12345", "sqrt", "abs", "**"):
+        assert word not in sources
+    for word in re.findall(r"[A-Za-z_][A-Za-z_0-9]*", sources):
+        assert word in X._GENERATED_WORDS or re.fullmatch(r"[vkf][0-9]+", word), word
+
+
+def test_generated_source_is_checked_before_it_is_compiled(monkeypatch):
+    from flowgraph import expr as X
+
+    with pytest.raises(AssertionError):
+        X._maker("def make(S, C, k, f):\n    import os\n")

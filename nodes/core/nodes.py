@@ -22,8 +22,9 @@ import numpy as np
 from flowgraph.errors import ExpressionError
 from flowgraph.expr import compile_expression as _compile
 
-# Graphs repeat formulas (and ports() and setup() both need one): compile each text once.
-compile_expression = functools.lru_cache(maxsize=4096)(_compile)
+# ports() and setup() both compile a node's formula; generated graphs have a distinct one per node
+# (a sweep unrolled), so the cache is sized for big files: a compiled formula is a few closures.
+compile_expression = functools.lru_cache(maxsize=262_144)(_compile)
 from flowgraph.node import Input, Node, Output, Param, node
 
 
