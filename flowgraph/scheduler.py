@@ -18,14 +18,16 @@ The layout is chosen for the hot path:
   time and no heap or recursion is needed (a 100,000-node chain is fine);
 * each node has a *runner*, a closure made once per graph change that reads its
   input slots, calls ``compute``, compares and stores its outputs and expires
-  their consumers; two-input single-output nodes get a hand-specialised one;
-* one-input one-output nodes are run inline by :meth:`Scheduler.solve` (no
-  runner call), and a *linear pipeline* of them, where each node is the only
-  reader of the one before and stands right after it in the order, runs as a
-  single loop that hands each new value straight on.  That halves the
-  per-node cost of the commonest shape; everything observable (order, status,
-  warnings, errors, the equality cut-off) is the same as the general path,
-  which any node with a pending status change takes.
+  their consumers;
+* nodes of one output and one to three inputs (most of any graph) are run
+  *inline* by :meth:`Scheduler.solve`, without a runner call: the loop reads
+  their slots, calls ``compute`` and compares and stores right there.  Any
+  shape gets this, chains, fan-outs, lattices or random DAGs alike; everything
+  observable (order, status, warnings, errors, the equality cut-off) is the
+  same as the runner's, which a node with a pending status change takes.
+  When a node's output has one reader and it is the next node in the order (a
+  chain, of any arity, or a run inside a lattice), that node runs straight
+  away instead of being expired and found again.
 
 Errors stay on the node that raised them: its outputs become ``MISSING``,
 consumers that would read a ``MISSING`` value are *skipped* (and say which
@@ -172,7 +174,7 @@ class Scheduler:
     ``status``       per position: :class:`NodeStatus`
     ``time_driven``  positions of nodes with ``tick(dt)``
     ``failed``       positions that failed in this tick (retried at the next)
-    ``inline``       per position: what solve() needs to run a one-input node inline, or None
+    ``inline``       per position: what solve() needs to run the node inline, or None
     ``_warnings``    the collector bound while this scheduler solves or ticks: where ``flowgraph.warn``
                      goes (:mod:`flowgraph.context`); emptied onto a node's status after its compute
     ``_kept_warnings`` warnings raised in ``tick()`` or ``setup()``, kept through the next compute
@@ -255,7 +257,7 @@ class Scheduler:
                           for rn, inst, m in zip(self.nodes, self.instances, self._modes)]
         self.runners: list[Callable[[], None]] = [self._make_runner(i) for i in range(n)]
         self._plain_runners = list(self.runners)
-        # One-input, one-output nodes are run inline by solve() (no runner frame); None = use runners[i].
+        # Nodes of one output and up to three inputs run inline in solve(); None = use runners[i].
         self._inline_plain: list[tuple | None] = [self._make_inline(i) for i in range(n)]
         self.inline: list[tuple | None] = list(self._inline_plain)
         for i in range(n):
@@ -263,48 +265,12 @@ class Scheduler:
 
     # -- runners ----------------------------------------------------------------------------------
     def _make_runner(self, i: int) -> Callable[[], None]:
-        """The closure that runs node i: hand-specialised for two inputs and one output, else general."""
-        modes = self._modes[i]
-        if len(self.out_slot[i]) == 1 and len(self.in_slot[i]) == 2 and _WRAP_LIST not in modes:
-            return self._make_runner2(i)
-        return self._make_general_runner(i)
+        """The closure that runs node i through the general path (any arity, any outputs).
 
-    def _make_runner2(self, i: int) -> Callable[[], None]:
-        """Two inputs, one output: the commonest shape after one-input nodes (run inline by solve()).
-
-        Its compare-and-store lines repeat solve()'s on purpose: a shared helper would add a
-        call per node on the hot path.
+        solve() runs most nodes inline instead (:meth:`_make_inline`); runners serve the rest,
+        a node whose status must change on its next run, and timed solves.
         """
-        call = self.instances[i].compute
-        values, expired = self.values, self.expired
-        s0, s1 = self.in_slot[i].values()
-        (o,) = self.out_slot[i].values()
-        oc = self.consumers[o]
-        match = self._matchers[i]
-        chk = _CHECK_LIST in self._modes[i]
-        missing = MISSING
-        same = values_equal
-
-        def run2() -> None:
-            x = values[s0]
-            y = values[s1]
-            if x is missing or y is missing:
-                raise UpstreamMissing
-            if chk and (type(x) is list or type(y) is list):
-                out = match((x, y))
-            else:
-                out = call(x, y)
-            old = values[o]
-            t = type(out)
-            if t is float or t is int:
-                if type(old) is t and out == old:
-                    return
-            elif out is old or same(out, old):
-                return
-            values[o] = out
-            for j in oc:
-                expired[j] = 1
-        return run2
+        return self._make_general_runner(i)
 
     def _make_general_runner(self, i: int) -> Callable[[], None]:
         """Any arity, any number of outputs; list inputs wrapped, longest-list matching on request."""
@@ -348,27 +314,22 @@ class Scheduler:
         return run
 
     def _make_inline(self, i: int) -> tuple | None:
-        """The data solve() needs to run a one-input one-output node without a runner call.
+        """The data solve() needs to run node i without a runner call, or None.
 
-        The last field, ``chain``, is ``i + 1`` when that node reads this one's
-        output and nothing else does: solve() then hands the value straight on
-        (a linear pipeline runs as one loop), else -1.
+        Nodes of one output and one to three inputs (none wrapped into a list) qualify:
+        ``(call, ins, out_slot, consumers, check_lists, matcher, next)``, where ``ins`` is the
+        input slot itself for one input (no tuple to unpack) and a tuple of slots otherwise, and
+        a lone consumer is stored as an int (expiring it then needs no loop).  ``next`` is
+        ``i + 1`` when that node is the output's only reader (whatever its other inputs), else
+        -1: solve() then runs it straight away instead of expiring it and scanning for it.
         """
         ins, outs, modes = tuple(self.in_slot[i].values()), tuple(self.out_slot[i].values()), self._modes[i]
-        if len(ins) != 1 or len(outs) != 1 or modes[0] == _WRAP_LIST:
+        if not 1 <= len(ins) <= 3 or len(outs) != 1 or _WRAP_LIST in modes:
             return None
-        call = self.instances[i].compute
         oc = self.consumers[outs[0]]
-        chain = -1
-        j = i + 1
-        if oc == (j,) and j < len(self.nodes):
-            nxt_in = tuple(self.in_slot[j].values())
-            if (nxt_in == (outs[0],) and len(self.out_slot[j]) == 1
-                    and self._modes[j][0] != _WRAP_LIST):
-                chain = j
-        # a lone consumer is stored as an int: expiring it then needs no loop
-        return (call, ins[0], outs[0], oc[0] if len(oc) == 1 else oc, modes[0] == _CHECK_LIST,
-                self._matchers[i], chain)
+        nxt = i + 1 if oc == (i + 1,) else -1
+        return (self.instances[i].compute, ins[0] if len(ins) == 1 else ins, outs[0],
+                oc[0] if len(oc) == 1 else oc, _CHECK_LIST in modes, self._matchers[i], nxt)
 
     # -- status bookkeeping off the hot path ----------------------------------------------------
     def _watch(self, i: int) -> None:
@@ -486,7 +447,11 @@ class Scheduler:
         return ran
 
     def _solve(self, i: int) -> int:
-        """solve()'s loop.  One loop on purpose: it is the hot path, and a helper call per node would cost."""
+        """solve()'s loop.  One loop on purpose: it is the hot path, and a helper call per node would cost.
+
+        Inline nodes (:meth:`_make_inline`) are read, computed, compared and stored right here;
+        the others run their runner.  The compare-and-store lines repeat the general runner's.
+        """
         expired, runners, inline, values = self.expired, self.runners, self.inline, self.values
         pending = self._warnings
         missing = MISSING
@@ -500,13 +465,33 @@ class Scheduler:
             try:
                 if fast is None:
                     runners[i]()
-                else:  # a one-input one-output node, run inline (its runner is for status changes)
-                    call, s0, o, oc, chk, match, chain = fast
-                    x = values[s0]
-                    if x is missing:
-                        raise UpstreamMissing
+                else:
                     while True:
-                        out = match((x,)) if chk and type(x) is list else call(x)
+                        call, ins, o, oc, chk, match, nxt = fast
+                        if type(ins) is int:
+                            x = values[ins]
+                            if x is missing:
+                                raise UpstreamMissing
+                            out = match((x,)) if chk and type(x) is list else call(x)
+                        elif len(ins) == 2:
+                            x = values[ins[0]]
+                            y = values[ins[1]]
+                            if x is missing or y is missing:
+                                raise UpstreamMissing
+                            if chk and (type(x) is list or type(y) is list):
+                                out = match((x, y))
+                            else:
+                                out = call(x, y)
+                        else:
+                            x = values[ins[0]]
+                            y = values[ins[1]]
+                            z = values[ins[2]]
+                            if x is missing or y is missing or z is missing:
+                                raise UpstreamMissing
+                            if chk and (type(x) is list or type(y) is list or type(z) is list):
+                                out = match((x, y, z))
+                            else:
+                                out = call(x, y, z)
                         old = values[o]
                         t = type(out)
                         if t is float or t is int:
@@ -515,7 +500,7 @@ class Scheduler:
                         elif out is old or same(out, old):
                             break
                         values[o] = out
-                        if chain < 0 or pending or inline[chain] is None:
+                        if nxt < 0 or pending or inline[nxt] is None:
                             # the general way: expire the consumers, the outer loop reaches them
                             if type(oc) is int:
                                 expired[oc] = 1
@@ -523,12 +508,11 @@ class Scheduler:
                                 for j in oc:
                                     expired[j] = 1
                             break
-                        # a linear pipeline: hand the value straight to the next node
-                        i = chain
+                        # the only reader is the next node in the order: run it straight away
+                        i = nxt
                         expired[i] = 0
                         ran += 1
-                        call, s0, o, oc, chk, match, chain = inline[i]
-                        x = out
+                        fast = inline[i]
             except UpstreamMissing:
                 self._skip(i)
             except Exception as exc:  # the node's own failure stays on the node
