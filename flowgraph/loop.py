@@ -13,15 +13,19 @@ after the current tick; the caller closes the graph.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from array import array
+from dataclasses import dataclass, field
 from typing import Any, Callable
 
-__all__ = ["LoopStats", "run_loop"]
+__all__ = ["LoopStats", "TICK_HISTORY", "run_loop"]
+
+#: How many tick times a run keeps for its percentiles (the latest).
+TICK_HISTORY = 1 << 20
 
 
 @dataclass
 class LoopStats:
-    """What a run did: ticks, wall time, achieved rate, worst tick, slow ticks."""
+    """What a run did: ticks, wall time, achieved rate, tick times (worst, percentiles), slow ticks."""
 
     ticks: int = 0
     elapsed: float = 0.0
@@ -30,6 +34,21 @@ class LoopStats:
     target_rate: float | None = None
     interrupted: bool = False
     scheduled: float = 0.0   # with a rate: from the start to the end of the last tick's period
+    # seconds each tick took (the last TICK_HISTORY of them): a flat array, no object per tick
+    tick_times: array = field(default_factory=lambda: array("d"), repr=False)
+
+    def record(self, took: float) -> None:
+        times = self.tick_times
+        if len(times) >= TICK_HISTORY:
+            del times[:TICK_HISTORY // 2]   # amortised: halve rarely rather than shift every tick
+        times.append(took)
+
+    def percentile(self, q: float, skip: int = 0) -> float:
+        """The ``q``-th percentile (0..100) of the recorded tick times after the first ``skip``, in seconds."""
+        times = sorted(self.tick_times[skip:])
+        if not times:
+            return 0.0
+        return times[min(len(times) - 1, max(0, round(q / 100 * (len(times) - 1))))]
 
     @property
     def achieved_rate(self) -> float:
@@ -41,13 +60,17 @@ class LoopStats:
     def as_dict(self) -> dict[str, Any]:
         return {"ticks": self.ticks, "elapsed_s": round(self.elapsed, 6),
                 "achieved_rate_hz": round(self.achieved_rate, 3), "target_rate_hz": self.target_rate,
-                "worst_tick_ms": round(self.worst_tick * 1e3, 3), "slow_ticks": self.slow_ticks,
+                "worst_tick_ms": round(self.worst_tick * 1e3, 3), "p50_tick_ms": round(self.percentile(50) * 1e3, 3),
+                "p99_tick_ms": round(self.percentile(99) * 1e3, 3), "slow_ticks": self.slow_ticks,
                 "interrupted": self.interrupted}
 
     def summary(self) -> str:
         rate = f"{self.achieved_rate:.1f} Hz" + (f" (target {self.target_rate:g} Hz)" if self.target_rate else "")
         slow = f", {self.slow_ticks} slow" if self.slow_ticks else ""
-        return f"{self.ticks} ticks in {self.elapsed:.3f} s, {rate}, worst tick {self.worst_tick * 1e3:.2f} ms{slow}"
+        spread = (f", ticks p50 {self.percentile(50) * 1e3:.2f} / p99 {self.percentile(99) * 1e3:.2f} ms"
+                  if self.ticks >= 10 else "")
+        return (f"{self.ticks} ticks in {self.elapsed:.3f} s, {rate}, worst tick {self.worst_tick * 1e3:.2f} ms"
+                f"{spread}{slow}")
 
 
 def run_loop(graph: Any, ticks: int | None = 1, *, rate: float | None = None, dt: float | None = None,
@@ -82,6 +105,7 @@ def run_loop(graph: Any, ticks: int | None = 1, *, rate: float | None = None, dt
             t1 = clock()
             took = t1 - t0
             stats.worst_tick = max(stats.worst_tick, took)
+            stats.record(took)
             k += 1
             stats.ticks = k
             if period is not None:

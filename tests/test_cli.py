@@ -28,8 +28,8 @@ ROOT = Path(__file__).resolve().parents[1]
 HELLO = str(ROOT / "graphs" / "hello.yaml")
 TIMEOUT = 20.0
 
-STATS_KEYS = {"ticks", "elapsed_s", "achieved_rate_hz", "target_rate_hz", "worst_tick_ms", "slow_ticks",
-              "interrupted"}
+STATS_KEYS = {"ticks", "elapsed_s", "achieved_rate_hz", "target_rate_hz", "worst_tick_ms", "p50_tick_ms",
+              "p99_tick_ms", "slow_ticks", "interrupted"}
 
 # A custom node whose close() leaves a trace on disk, to check that a stop closes every node.
 MARKER_PLUGIN = """

@@ -315,10 +315,31 @@ def test_as_dict_fields():
     stats = run(t, g, ticks=5, rate=10.0)
     d = stats.as_dict()
     assert d == {"ticks": 5, "elapsed_s": pytest.approx(0.4), "achieved_rate_hz": pytest.approx(10.0),
-                 "target_rate_hz": 10.0, "worst_tick_ms": pytest.approx(12.5), "slow_ticks": 0,
-                 "interrupted": False}
+                 "target_rate_hz": 10.0, "worst_tick_ms": pytest.approx(12.5), "p50_tick_ms": pytest.approx(10.0),
+                 "p99_tick_ms": pytest.approx(12.5), "slow_ticks": 0, "interrupted": False}
     assert list(d) == ["ticks", "elapsed_s", "achieved_rate_hz", "target_rate_hz", "worst_tick_ms",
-                       "slow_ticks", "interrupted"]
+                       "p50_tick_ms", "p99_tick_ms", "slow_ticks", "interrupted"]
+
+
+def test_tick_time_percentiles():
+    t = FakeTime()
+    g = FakeGraph(t, [0.001 * k for k in range(1, 101)])      # 1 .. 100 ms
+    stats = run(t, g, ticks=100)
+    assert stats.percentile(0) == pytest.approx(0.001)
+    assert stats.percentile(50) == pytest.approx(0.050, abs=0.0011)
+    assert stats.percentile(99) == pytest.approx(0.099, abs=0.0011)
+    assert stats.percentile(100) == pytest.approx(0.1)
+    assert stats.percentile(0, skip=90) == pytest.approx(0.091)
+    assert f"p50 {stats.percentile(50) * 1e3:.2f} / p99 {stats.percentile(99) * 1e3:.2f} ms" in stats.summary()
+
+
+def test_tick_history_is_bounded(monkeypatch):
+    from flowgraph import loop
+    monkeypatch.setattr(loop, "TICK_HISTORY", 8)
+    stats = loop.LoopStats()
+    for k in range(100):
+        stats.record(float(k))
+    assert len(stats.tick_times) <= 8 and stats.tick_times[-1] == 99.0
 
 
 def test_summary_text():
