@@ -1,6 +1,8 @@
 # The live loop: keep the end effector's IR sensor at a set distance from a target (a plate above).
-#   sensor.in (distance, positions) -> integral bend control -> simulated IK (the tendon commands
-#   that tilt the relaxed spine's end plate to that bend, at the stiffness state's pretension) ->
+#   sensor.in (distance, positions) -> integral bend control -> real-time IK (the tendon commands
+#   that tilt the relaxed spine's end plate to that bend, at the stiffness state's pretension: from
+#   the physics IK tabulated once per robot and cached, refined by the physics in a worker process,
+#   so a tick never waits for a solve) ->
 #   actuator.winder (theta = dL / r -> steps) -> serial.out (targets, latest wins), a status line
 #   every half second (core.format, core.throttle) and a CSV time series in out/live_track.csv.
 #   flowgraph run graphs/live_track.yaml --device mock        (in-process mock board on a pty)
@@ -25,7 +27,7 @@ nodes:
       expr: "clip(b + gain * (setpoint - (d if (d > 0 and not stale) else setpoint)), 0, max_bend)"
       setpoint: 0.32
       gain: 0.5
-      max_bend: 0.6
+      max_bend: 0.5
     in: {d: sense.distance, stale: sense.stale, b: {from: bend.result, delay: 1, initial: 0.0}}
   spine: {type: tensegrity.spine, params: {n: 3, m: 3}}
   form:
@@ -36,8 +38,7 @@ nodes:
     type: core.value
     doc: >
       the stiffness state: all three tendons shortened together by this much (m); more is stiffer
-      (see graphs/stiffness_states.yaml); 10 mm keeps every tendon taut over the bends used here,
-      which also keeps the IK at a few milliseconds a tick
+      (see graphs/stiffness_states.yaml); 10 mm keeps every tendon taut over the bends used here
     params: {value: 0.01}
   robot:
     type: kinematics.robot
@@ -49,9 +50,12 @@ nodes:
     params: {expr: "degrees(b)"}
     in: {b: bend.result}
   ik:
-    type: kinematics.simulated_ik
-    doc: the tendon commands that tilt the relaxed spine's end plate to that yaw (warm-started each tick)
-    params: {angle_tolerance: 0.05}
+    type: kinematics.realtime_ik
+    doc: >
+      the tendon commands that tilt the relaxed spine's end plate to that yaw, within the tick: the
+      workspace (tilt up to 30 deg, past max_bend) is tabulated by the physics IK on the first run
+      (a few seconds, then cached); the physics refines the answer in the background
+    params: {max_tilt: 30}
     in: {robot: robot.robot, alpha: yaw.result, beta: zero.value}
   zero: {type: core.value, params: {value: 0.0}}
   winder:
