@@ -667,7 +667,7 @@ def test_live_mode_in_the_background_never_holds_up_a_tick(load, tmp_path, monke
         return real(a, b, s, names, **kw)
 
     monkeypatch.setattr(plot, "strain_figure", slow)
-    g = load(live_graph(tmp_path / "bg", extra=", background: true"))
+    g = load(live_graph(tmp_path / "bg", extra=", background: true, worker: thread"))
     t0 = _time.perf_counter()
     g.run(ticks=6, dt=0.1)
     assert _time.perf_counter() - t0 < 0.3                    # no tick waited for a render
@@ -683,7 +683,7 @@ def test_live_mode_background_failure_is_reported_on_the_node(load, tmp_path, mo
         raise OSError("disk full")
 
     monkeypatch.setattr(plot, "save_figure", broken)
-    g = load(live_graph(tmp_path / "bg", extra=", background: true"))
+    g = load(live_graph(tmp_path / "bg", extra=", background: true, worker: thread"))
     g.run(ticks=1, dt=0.1)
     import time as _time
 
@@ -708,7 +708,7 @@ def test_live_mode_background_warnings_land_on_the_plot_node_only(load, tmp_path
         return new_figure(2.0, 1.5)
 
     monkeypatch.setattr(plot, "strain_figure", warning_figure)
-    g = load(live_graph(tmp_path / "bg", extra=", background: true"))
+    g = load(live_graph(tmp_path / "bg", extra=", background: true, worker: thread"))
     seen = []
     for _ in range(100):
         g.run(ticks=1, dt=0.1)
@@ -722,3 +722,30 @@ def test_live_mode_background_warnings_land_on_the_plot_node_only(load, tmp_path
     g.close()
     assert g.status("p").warnings[-1] == f"drawn in the worker from {g.get('p.samples')} samples"
     assert all(not g.status(n).warnings for n in ("t", "a", "b", "s"))
+
+
+@pytest.mark.slow
+def test_live_mode_background_process_draws_the_last_history_and_reports_its_files(load, tmp_path):
+    """The default background worker is a process: the tick only hands over the history; at close
+    the figure of every sample is on disk and the node's files output names it."""
+    from flowgraph_nodes.plot.background import ProcessWriter
+
+    g = load(live_graph(tmp_path / "proc", extra=", background: true"))
+    g.run(ticks=5, dt=0.1)
+    node = g.scheduler.instances[g.scheduler.position["p"]]
+    assert isinstance(node._writer, ProcessWriter)
+    g.close()
+    assert g.status("p").state == "ok", g.status("p").message
+    assert png_size(tmp_path / "proc.png")
+    assert node.writes >= 1 and node._files == [str(tmp_path / "proc.png")]
+
+
+def test_process_writer_reports_a_failure_and_stops_cleanly():
+    from flowgraph_nodes.plot.background import ProcessWriter
+
+    writer = ProcessWriter(int, "test")           # int("not a number") raises in the worker
+    writer.submit("12")
+    writer.submit("not a number")                 # replaces nothing in flight, waits for it
+    writer.close()
+    failure, warnings = writer.report()
+    assert writer.results == [12] and isinstance(failure, RuntimeError) and "ValueError" in str(failure)

@@ -1,4 +1,8 @@
-"""Drawing in a worker thread, so a slow figure never holds up a tick (``plot.strain``'s background mode).
+"""Drawing in a worker, so a slow figure never holds up a tick (``plot.strain``'s background mode).
+
+Two workers with one interface (``submit``, ``report``, ``close``): :class:`BackgroundWriter`, a
+thread, and :class:`ProcessWriter`, a process.  A live loop wants the process: drawing a figure
+holds the GIL for tens of milliseconds at a time, which a thread would take from the tick.
 
 Design: one slot and one thread.  :meth:`BackgroundWriter.submit` puts the newest job in the slot
 (replacing one not drawn yet: only the newest history matters) and wakes the worker, which draws
@@ -21,12 +25,14 @@ Examples
 """
 from __future__ import annotations
 
+import multiprocessing
+import os
 import threading
 from typing import Any, Callable
 
 from flowgraph import capture_warnings
 
-__all__ = ["BackgroundWriter"]
+__all__ = ["BackgroundWriter", "ProcessWriter"]
 
 
 class BackgroundWriter:
@@ -102,3 +108,108 @@ class BackgroundWriter:
             self._warnings += caught
             if failure is not None:
                 self._failure = failure
+
+
+def _process_worker(conn: Any, draw: Callable[[Any], Any]) -> None:
+    """The drawing process: draw each job received, answer ``(result, warnings, failure)``; stop on None or EOF."""
+    try:
+        os.nice(10)            # below the loop's process: on a busy machine the tick comes first
+    except (AttributeError, OSError):
+        pass
+    while True:
+        try:
+            job = conn.recv()
+        except (EOFError, OSError):
+            return
+        if job is None:
+            return
+        result, failure = None, ""
+        with capture_warnings() as caught:
+            try:
+                result = draw(job)
+            except Exception as exc:
+                failure = f"{type(exc).__name__}: {exc}"
+        try:
+            conn.send((result, list(caught), failure))
+        except (EOFError, OSError):
+            return
+
+
+class ProcessWriter:
+    """Runs ``draw(job)`` for the newest submitted job in a worker process started on the first submit.
+
+    Like :class:`BackgroundWriter`, but in a process (``spawn``: no fork of a process with threads),
+    so the drawing shares no GIL with the tick.  ``draw`` must be picklable (a module-level
+    function, or a :func:`functools.partial` of one); what it returns comes back in
+    :meth:`report`.  At most one job is in flight; a newer job submitted meanwhile replaces the
+    one waiting.
+    """
+
+    def __init__(self, draw: Callable[[Any], Any], name: str):
+        self._draw = draw
+        self._name = name
+        self._conn: Any = None
+        self._process: Any = None
+        self._in_flight = False
+        self._waiting: Any = None
+        self._failure: BaseException | None = None
+        self._warnings: list[str] = []
+        self.results: list[Any] = []           # what each finished drawing returned, oldest first
+
+    def submit(self, job: Any) -> None:
+        """Draw ``job`` soon, instead of any job not drawn yet."""
+        if self._process is None:
+            ctx = multiprocessing.get_context("spawn")
+            self._conn, child = ctx.Pipe()
+            self._process = ctx.Process(target=_process_worker, args=(child, self._draw), name=self._name,
+                                        daemon=True)
+            self._process.start()
+            child.close()
+        self._waiting = job
+        self._pump(block=False)
+
+    def report(self) -> tuple[BaseException | None, list[str]]:
+        """The latest failure (or None) and the warnings of the drawings since the last report."""
+        self._pump(block=False)
+        failure, self._failure = self._failure, None
+        warnings, self._warnings = self._warnings, []
+        return failure, warnings
+
+    def close(self) -> None:
+        """Draw the pending job, if any, then stop the worker; returns when it has stopped."""
+        if self._process is None:
+            return
+        while self._in_flight or self._waiting is not None:
+            if not self._pump(block=True):
+                break
+        try:
+            self._conn.send(None)
+        except (EOFError, OSError):
+            pass
+        self._process.join(10.0)
+        if self._process.is_alive():
+            self._process.terminate()
+            self._process.join()
+        self._conn.close()
+        self._process = None
+
+    def _pump(self, block: bool) -> bool:
+        """Collect a finished drawing and send the waiting job; False when the worker is gone."""
+        try:
+            if self._in_flight and (block or self._conn.poll()):
+                result, warnings, failure = self._conn.recv()
+                self._in_flight = False
+                self._warnings += warnings
+                if failure:
+                    self._failure = RuntimeError(failure)
+                else:
+                    self.results.append(result)
+            if not self._in_flight and self._waiting is not None:
+                job, self._waiting = self._waiting, None
+                self._conn.send(job)
+                self._in_flight = True
+        except (EOFError, OSError):
+            self._failure = RuntimeError("the drawing process ended")
+            self._in_flight, self._waiting = False, None
+            return False
+        return True

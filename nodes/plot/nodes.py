@@ -11,23 +11,26 @@ Design: a node checks its inputs, draws with the plain functions (:func:`.strain
 :func:`.workspace.workspace_figure`) and saves with :func:`.output.save_figure`; each can be used
 without a graph.  ``plot.strain``'s live mode keeps a rolling history of samples and rewrites the
 image at most once per ``min_interval`` (its ``tick`` expires the node when a held-back rewrite is
-due); with ``background`` the drawing goes to a :class:`.background.BackgroundWriter`, whose
-failures and warnings the node reports as its own at its next compute.
+due); with ``background`` the drawing goes to a worker (:mod:`.background`; a process by default,
+so that drawing takes no GIL from the tick, or a thread), whose failures and warnings the node
+reports as its own at its next compute.
 
 The names the nodes call (``strain_figure``, ``save_figure``, ``_clock``) are looked up in this
 module, so a test can replace them here.
 """
 from __future__ import annotations
 
+import functools
 import time
 from collections import deque
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from flowgraph.node import Input, Node, Output, Param
 
-from .background import BackgroundWriter
+from .background import BackgroundWriter, ProcessWriter
 from .output import brief, check_formats, planned_files, resolve_path, save_figure
 from .strain import angles, label_names, select_columns, strain_figure, strain_table
 from .workspace import as_list, as_workspace, workspace_figure
@@ -35,6 +38,14 @@ from .workspace import as_list, as_workspace, workspace_figure
 __all__ = ["Strain", "Workspace"]
 
 _clock = time.monotonic   # module attribute, so tests can drive the live mode's min_interval
+
+
+def _draw_in_process(settings: tuple, job: tuple) -> list[str]:
+    """plot.strain's drawing in a :class:`ProcessWriter` (module level: it is pickled to the worker)."""
+    target, formats, title, units, shared = settings
+    a, b, s, names = job
+    fig = strain_figure(a, b, s, names, title=title, units=units, shared=shared, current=True)
+    return save_figure(fig, Path(target), formats)
 
 
 class Strain(Node):
@@ -58,8 +69,10 @@ class Strain(Node):
     history = Param(2000, type=int, doc="live mode: samples kept")
     min_interval = Param(0.0, type=float, unit="s", doc="live mode: at most one rewrite per this many seconds")
     background = Param(False, type=bool,
-                       doc="live mode: render in a worker thread so a slow figure never holds up a tick "
+                       doc="live mode: render in a worker so a slow figure never holds up a tick "
                            "(the newest history is drawn; a failed write or a warning is reported at the next compute)")
+    worker = Param("process", type=str, choices=("process", "thread"),
+                   doc="background: a worker process (shares no GIL with the tick) or a thread")
     alpha = Input(access="list", unit="deg", doc="yaw of each sample (live: of this sample)")
     beta = Input(access="list", unit="deg", doc="pitch of each sample (live: of this sample)")
     strains = Input(access="list", doc="K x C strains, eps = dL / L (live: C values)")
@@ -85,8 +98,12 @@ class Strain(Node):
         self._pending = False
         self._last_write: float | None = None
         self.writes = 0
-        self._writer = (BackgroundWriter(lambda job: self._render(*job, current=True), f"plot.strain {self.id}")
-                        if p["background"] else None)
+        self._writer: BackgroundWriter | ProcessWriter | None = None
+        if p["background"] and p["worker"] == "thread":
+            self._writer = BackgroundWriter(lambda job: self._render(*job, current=True), f"plot.strain {self.id}")
+        elif p["background"]:
+            settings = (str(self._target), self._formats, p["title"] or None, p["units"], p["shared"])
+            self._writer = ProcessWriter(functools.partial(_draw_in_process, settings), f"plot.strain {self.id}")
 
     def compute(self, alpha: Any, beta: Any, strains: Any, labels: Any, select: Any) -> dict[str, Any]:
         if not self.params["live"]:
@@ -161,6 +178,10 @@ class Strain(Node):
         if self._writer is None:
             return
         failure, warnings = self._writer.report()
+        if isinstance(self._writer, ProcessWriter) and self._writer.results:
+            self._files = self._writer.results[-1]
+            self.writes += len(self._writer.results)
+            self._writer.results.clear()
         for message in warnings:
             self.warn(message)
         if failure is not None:
