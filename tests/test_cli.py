@@ -137,7 +137,8 @@ def test_run_set_ticks_json(capsys):
     assert data["stats"]["target_rate_hz"] is None
     assert data["stats"]["interrupted"] is False
     assert data["stats"]["slow_ticks"] == 0
-    assert re.fullmatch(r"10 ticks in \d+\.\d{3} s, \d+\.\d Hz, worst tick \d+\.\d\d ms\n", err)
+    assert re.fullmatch(r"10 ticks in \d+\.\d{3} s, \d+\.\d Hz, worst tick \d+\.\d\d ms, "
+                        r"ticks p50 \d+\.\d\d / p99 \d+\.\d\d ms\n", err)
 
 
 def test_run_several_sets(capsys, tmp_path):
@@ -478,7 +479,8 @@ def test_nodes_lists_every_core_type_with_ports_and_doc(capsys):
     by_name = {line.split()[0]: re.sub(r"^\S+\s+", "", line) for line in lines}
     assert by_name["core.value"] == "(value) -> value  A constant value, set in the file or with --set id.value=...."
     assert by_name["core.expression"].startswith("(dynamic) [expr] -> result  A math formula of its inputs")
-    assert by_name["core.csv_write"].startswith("(values) [path, header, overwrite] -> rows, file  Append one CSV row")
+    assert by_name["core.csv_write"].startswith("(values) [path, header, overwrite, queue] -> rows, file, dropped  "
+                                                "Append one CSV row")
     assert by_name["core.timer"] == ("(reset) -> elapsed, ticks  Elapsed time (seconds, the sum of tick dt) "
                                      "and tick count; expires itself every tick.")
     # the doc column is one line
@@ -537,10 +539,12 @@ def test_describe_csv_write(capsys):
     for expected in [
         "  path           str, required  file to append to (relative to the graph file)",
         "  header         list[str], default []  column names (default: keys of a mapping input)",
-        "  overwrite      bool, default false  start a new file instead of appending",
+        "  overwrite      bool, default false  start a new file instead of appending (once per run, at the first row)",
+        "  queue          int, default 1000  rows that may wait for the writer thread; more are dropped (and counted)",
         "  values         any, required, list access  the row: list of values, or {column: value}",
-        "  rows           int  rows written since the graph started",
-        "  file           str  absolute path of the file",
+        "  rows           int  rows accepted for the file by this node since it was built",
+        "  file           str  absolute path of the file written",
+        "  dropped        int  rows that did not reach the file: queue full, or a failed write",
     ]:
         assert expected in lines
     assert lines.index("params:") < lines.index("inputs:") < lines.index("outputs:")
@@ -560,7 +564,7 @@ def test_describe_json(capsys):
     assert rc == 0
     d = json.loads(out)
     assert d["type"] == "core.csv_write"
-    assert d["module"] == "flowgraph_nodes.core.nodes"
+    assert d["module"] == "flowgraph_nodes.core.csvlog"
     assert (d["stateful"], d["time_driven"], d["dynamic_ports"]) == (True, False, False)
     assert d["doc"].startswith("Append one CSV row per evaluation")
     assert d["params"] == {
@@ -568,11 +572,14 @@ def test_describe_json(capsys):
         "header": {"type": "list[str]", "required": False, "default": [],
                    "doc": "column names (default: keys of a mapping input)"},
         "overwrite": {"type": "bool", "required": False, "default": False,
-                      "doc": "start a new file instead of appending"}}
+                      "doc": "start a new file instead of appending (once per run, at the first row)"},
+        "queue": {"type": "int", "required": False, "default": 1000,
+                  "doc": "rows that may wait for the writer thread; more are dropped (and counted)"}}
     assert d["inputs"] == {"values": {"type": "any", "required": True, "access": "list",
                                       "doc": "the row: list of values, or {column: value}"}}
-    assert d["outputs"] == {"rows": {"type": "int", "doc": "rows written since the graph started"},
-                            "file": {"type": "str", "doc": "absolute path of the file"}}
+    assert d["outputs"] == {"rows": {"type": "int", "doc": "rows accepted for the file by this node since it was built"},
+                            "file": {"type": "str", "doc": "absolute path of the file written"},
+                            "dropped": {"type": "int", "doc": "rows that did not reach the file: queue full, or a failed write"}}
 
 
 def test_describe_custom_node(capsys, plugin):

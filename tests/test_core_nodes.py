@@ -511,13 +511,14 @@ def test_csv_header_from_mapping_keys(load, tmp_path):
     g.set("v.value", {"t": 2, "x": 3.5})
     g.solve()
     assert g.get("w.rows") == 2
-    # read before close: each row is flushed at once
+    g.close()                                     # a writer thread writes the rows: all of them by close
     assert raw(out) == "t,x\r\n1,2.5\r\n2,3.5\r\n"
 
 
 def test_csv_header_param_selects_and_orders_mapping_columns(load, tmp_path):
     out = tmp_path / "log.csv"
     g = solved(load, csv_graph(out, extra=", header: [x, missing, t]", value="{t: 1, x: 2, y: 3}"))
+    g.close()
     assert rows_of(out) == [["x", "missing", "t"], ["2", "", "1"]]
     assert g.get("w.rows") == 1
 
@@ -527,6 +528,7 @@ def test_csv_list_rows_without_header(load, tmp_path):
     g = solved(load, csv_graph(out, value="[1, 2.5, hello, true]"))
     g.set("v.value", [3, None, "a,b"])
     g.solve()
+    g.close()
     assert rows_of(out) == [["1", "2.5", "hello", "True"], ["3", "", "a,b"]]
     assert g.get("w.rows") == 2
 
@@ -541,6 +543,7 @@ def test_csv_list_rows_with_header_and_arrays_flattened(load, tmp_path):
         """)
     g.run(ticks=3, dt=0.1)
     assert g.get("w.rows") == 3
+    g.close()
     assert rows_of(out) == [["n", "twice", "third"], ["1.0", "2.0", "1.0"], ["2.0", "4.0", "2.0"],
                             ["3.0", "6.0", "inf"]]
 
@@ -569,8 +572,8 @@ def test_csv_overwrite_true_starts_a_new_file(load, tmp_path):
     out = tmp_path / "log.csv"
     out.write_text("old,stuff\n1,2\n")
     g = solved(load, csv_graph(out, extra=", overwrite: true"))
-    assert raw(out) == "t,x\r\n1,2.5\r\n"
     g.close()
+    assert raw(out) == "t,x\r\n1,2.5\r\n"
 
 
 def test_csv_relative_path_is_resolved_against_the_graph_file_folder(load, tmp_path, monkeypatch):
@@ -585,6 +588,7 @@ def test_csv_relative_path_is_resolved_against_the_graph_file_folder(load, tmp_p
     g.solve()
     target = folder / "logs" / "out.csv"          # the logs folder is created
     assert g.get("w.file") == str(target)
+    g.close()
     assert rows_of(target) == [["t", "x"], ["1", "2.5"]]
     assert list(elsewhere.iterdir()) == []
 
@@ -644,6 +648,7 @@ def test_csv_written_once_per_evaluation_not_per_tick(load, tmp_path):
     out = tmp_path / "log.csv"
     g = load(csv_graph(out, value="[1, 2]"))
     g.run(ticks=5)                                # the value never changes: one row
+    g.close()
     assert rows_of(out) == [["1", "2"]]
     assert g.get("w.rows") == 1
 

@@ -74,11 +74,11 @@ def test_builtins_are_not_imported_until_asked_for():
     nt = reg.get("core.value")
     assert isinstance(nt, NodeType) and nt.name == "core.value"
     # only flowgraph_nodes.core (a package: it and its public modules) was imported
-    assert reg._loaded_modules == {"flowgraph_nodes.core", "flowgraph_nodes.core.nodes",
+    assert reg._loaded_modules == {"flowgraph_nodes.core", "flowgraph_nodes.core.csvlog", "flowgraph_nodes.core.nodes",
                                    "flowgraph_nodes.core.progress"}
     assert "core" not in reg._pending and "kinematics" in reg._pending
     assert "flowgraph_nodes.robot.kinematics" not in sys.modules
-    assert {nt.module for nt in reg._types.values()} == {"flowgraph_nodes.core.nodes"}
+    assert {nt.module for nt in reg._types.values()} == {"flowgraph_nodes.core.nodes", "flowgraph_nodes.core.csvlog"}
     assert reg.origin("core.value") == "entry point core (flowgraph_nodes.core)"
 
 
@@ -413,10 +413,12 @@ def test_function_node_with_star_args_is_a_load_error(tmp_path):
 
 
 def test_collect_node_types_of_a_module():
+    import flowgraph_nodes.core.csvlog
     import flowgraph_nodes.core.nodes
     names = sorted(nt.name for nt in collect_node_types(flowgraph_nodes.core.nodes))
-    assert names == ["core.csv_write", "core.expression", "core.format", "core.list_item", "core.print",
+    assert names == ["core.expression", "core.format", "core.list_item", "core.print",
                      "core.range", "core.series", "core.throttle", "core.timer", "core.value"]
+    assert [nt.name for nt in collect_node_types(flowgraph_nodes.core.csvlog)] == ["core.csv_write"]
 
 
 def test_add_the_same_type_twice_is_fine_but_another_with_its_name_is_not():

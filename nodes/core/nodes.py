@@ -1,18 +1,16 @@
-"""Standard nodes: values, expressions, number lists, list access, time, printing, CSV logs.
+"""Standard nodes: values, expressions, number lists, list access, time, printing.
 
 ``core.expression`` takes its input ports from its formula: ``expr: "x * y + 1"``
 has inputs ``x`` and ``y`` and one output ``result``.  The formula language is
-:mod:`flowgraph.expr` (safe: it never runs Python code).
+:mod:`flowgraph.expr` (safe: no text of a formula is ever run as Python).
 
-Relative file paths (``core.csv_write``) are relative to the graph file's folder.
+The CSV log, ``core.csv_write``, is a module of its own (:mod:`.csvlog`).
 """
 from __future__ import annotations
 
-import csv
 import functools
 import logging
 import math
-import os
 import re
 import string
 from typing import Any, Mapping
@@ -269,70 +267,3 @@ class Throttle(Node):
             self.held = value
             self.since = 0.0
         return self.held
-
-
-class CsvWrite(Node):
-    """Append one CSV row per evaluation, flushed at once; never truncates unless ``overwrite``.
-
-    ``values`` is a list (one column each) or a mapping of column name to value.
-    The header is ``header`` if given, else the mapping's keys; it is written
-    only when the file is new or empty.  Arrays in a row are flattened.
-    """
-
-    type_name = "core.csv_write"
-    path = Param(type=str, doc="file to append to (relative to the graph file)")
-    header = Param([], type=list[str], doc="column names (default: keys of a mapping input)")
-    overwrite = Param(False, type=bool, doc="start a new file instead of appending")
-    values = Input(access="list", doc="the row: list of values, or {column: value}")
-    rows = Output(type=int, doc="rows written since the graph started")
-    file = Output(type=str, doc="absolute path of the file")
-
-    def setup(self) -> None:
-        path = os.path.join(self.base_dir, os.path.expanduser(self.params["path"]))
-        self.filename = os.path.abspath(path)
-        folder = os.path.dirname(self.filename)
-        if folder:
-            os.makedirs(folder, exist_ok=True)
-        mode = "w" if self.params["overwrite"] else "a"
-        self._fh = open(self.filename, mode, newline="", encoding="utf-8")
-        self._writer = csv.writer(self._fh)
-        self._has_header = self._fh.tell() > 0
-        self.count = 0
-
-    def compute(self, values: Any) -> dict[str, Any]:
-        if isinstance(values, Mapping):
-            header = list(self.params["header"]) or [str(k) for k in values]
-            row = [values.get(k) for k in header] if self.params["header"] else list(values.values())
-        else:
-            header = list(self.params["header"])
-            row = list(values) if isinstance(values, (list, tuple)) else _flatten([values])
-        if not self._has_header and header:
-            self._writer.writerow(header)
-        self._has_header = True
-        self._writer.writerow([_cell(v) for v in _flatten(row)])
-        self._fh.flush()
-        self.count += 1
-        return {"rows": self.count, "file": self.filename}
-
-    def close(self) -> None:
-        fh = getattr(self, "_fh", None)
-        if fh is not None and not fh.closed:
-            fh.close()
-
-
-def _flatten(row: list[Any]) -> list[Any]:
-    out: list[Any] = []
-    for v in row:
-        if hasattr(v, "tolist") and not isinstance(v, (int, float)):
-            v = v.tolist()
-        if isinstance(v, (list, tuple)):
-            out.extend(_flatten(list(v)))
-        else:
-            out.append(v)
-    return out
-
-
-def _cell(v: Any) -> Any:
-    if isinstance(v, float) and not math.isfinite(v):
-        return str(v)
-    return "" if v is None else v
