@@ -539,10 +539,15 @@ def _topological_order(spec: GraphSpec, resolved: Mapping[str, ResolvedNode],
 
 
 def _cycles(left: set[str], resolved: Mapping[str, ResolvedNode]) -> list[list[tuple[str, str]]]:
-    """One named cycle per strongly knotted group of the nodes Kahn could not order."""
+    """One named cycle per strongly knotted group of the nodes Kahn could not order.
+
+    Each node walks back along its first undelayed wire inside ``left``; every such walk ends in a
+    cycle, so a walk that reaches a node seen by an earlier walk stops there (that cycle is already
+    named: downstream nodes of a cycle do not name it again).  Linear in the nodes left.
+    """
     found: list[list[tuple[str, str]]] = []
     done: set[str] = set()
-    for start in sorted(left, key=list(resolved).index):
+    for start in [nid for nid in resolved if nid in left]:   # file order
         if start in done:
             continue
         # Walk backwards along undelayed wires inside `left` until a node repeats.
@@ -551,6 +556,8 @@ def _cycles(left: set[str], resolved: Mapping[str, ResolvedNode]) -> list[list[t
         index: dict[str, int] = {}
         cur = start
         while cur not in index:
+            if cur in done:  # an earlier walk's ground: its cycle is named already
+                break
             index[cur] = len(path)
             path.append(cur)
             nxt = None

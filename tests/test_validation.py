@@ -147,6 +147,20 @@ def test_two_separate_cycles_are_both_reported():
     assert len(errs) == 2 and all("cycle without a delay" in e for e in errs)
 
 
+def test_a_cycle_is_named_once_however_many_nodes_read_from_it():
+    """Nodes downstream of a cycle are not cycles of their own (the search once named it from each)."""
+    errs = errors_of(HEAD + """\
+  d1: {type: core.expression, params: {expr: "x"}, in: {x: c.result}}
+  d2: {type: core.expression, params: {expr: "x"}, in: {x: d1.result}}
+  a: {type: core.expression, params: {expr: "x"}, in: {x: c.result}}
+  b: {type: core.expression, params: {expr: "x"}, in: {x: a.result}}
+  c: {type: core.expression, params: {expr: "x"}, in: {x: b.result}}
+  d3: {type: core.expression, params: {expr: "x"}, in: {x: b.result}}
+""")
+    assert len(errs) == 1 and "cycle without a delay" in errs[0]
+    assert "d1" not in errs[0].split(";")[0] and "d3" not in errs[0].split(";")[0]
+
+
 def test_duplicate_node_ids_are_errors():
     errs = errors_of(HEAD + "  a: {type: core.value, params: {value: 1}}\n  a: {type: core.value, params: {value: 2}}\n")
     assert errs == ["g.yaml:4:3: duplicate key 'a' (first defined at line 3) [nodes.a]"]
