@@ -25,12 +25,11 @@ Examples
 """
 from __future__ import annotations
 
-import multiprocessing
-import os
 import threading
 from typing import Any, Callable
 
 from flowgraph import capture_warnings
+from flowgraph.worker import start_worker, stop_worker
 
 __all__ = ["BackgroundWriter", "ProcessWriter"]
 
@@ -112,10 +111,6 @@ class BackgroundWriter:
 
 def _process_worker(conn: Any, draw: Callable[[Any], Any]) -> None:
     """The drawing process: draw each job received, answer ``(result, warnings, failure)``; stop on None or EOF."""
-    try:
-        os.nice(10)            # below the loop's process: on a busy machine the tick comes first
-    except (AttributeError, OSError):
-        pass
     while True:
         try:
             job = conn.recv()
@@ -138,8 +133,8 @@ def _process_worker(conn: Any, draw: Callable[[Any], Any]) -> None:
 class ProcessWriter:
     """Runs ``draw(job)`` for the newest submitted job in a worker process started on the first submit.
 
-    Like :class:`BackgroundWriter`, but in a process (``spawn``: no fork of a process with threads),
-    so the drawing shares no GIL with the tick.  ``draw`` must be picklable (a module-level
+    Like :class:`BackgroundWriter`, but in a process (:func:`flowgraph.worker.start_worker`, at a
+    lower priority than the loop's), so the drawing shares no GIL with the tick.  ``draw`` must be picklable (a module-level
     function, or a :func:`functools.partial` of one); what it returns comes back in
     :meth:`report`.  At most one job is in flight; a newer job submitted meanwhile replaces the
     one waiting.
@@ -159,12 +154,7 @@ class ProcessWriter:
     def submit(self, job: Any) -> None:
         """Draw ``job`` soon, instead of any job not drawn yet."""
         if self._process is None:
-            ctx = multiprocessing.get_context("spawn")
-            self._conn, child = ctx.Pipe()
-            self._process = ctx.Process(target=_process_worker, args=(child, self._draw), name=self._name,
-                                        daemon=True)
-            self._process.start()
-            child.close()
+            self._conn, self._process = start_worker(f"{__name__}:_process_worker", self._draw, nice=10)
         self._waiting = job
         self._pump(block=False)
 
@@ -182,15 +172,7 @@ class ProcessWriter:
         while self._in_flight or self._waiting is not None:
             if not self._pump(block=True):
                 break
-        try:
-            self._conn.send(None)
-        except (EOFError, OSError):
-            pass
-        self._process.join(10.0)
-        if self._process.is_alive():
-            self._process.terminate()
-            self._process.join()
-        self._conn.close()
+        stop_worker(self._conn, self._process, timeout=10.0)
         self._process = None
 
     def _pump(self, block: bool) -> bool:

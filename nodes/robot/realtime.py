@@ -4,7 +4,7 @@ Design
 ------
 A live loop cannot wait for the physics IK (5 to 500 ms a target).  This node answers every
 tick from the robot's :class:`~flowgraph_nodes.robot.surrogate.IKSurrogate` (the physics
-tabulated over the workspace, cached on disk; built once per robot value, with a progress line
+tabulated over the workspace, cached on disk; built once per robot value, with a progress bar
 on stderr), in well under a millisecond, and hands the same target to a :class:`PhysicsRefiner`:
 one worker process running the physics IK on the latest target asked (older ones are dropped),
 warm-started from the answer just given (a process: the solver's compiled kernels hold the GIL).  The tick never waits for it; it uses the freshest
@@ -24,14 +24,15 @@ from __future__ import annotations
 
 import math
 import sys
-import multiprocessing
 import time
 from typing import Any
 
 import numpy as np
 
 from flowgraph.node import Input, Node, Output, Param
+from flowgraph.worker import start_worker, stop_worker
 
+from ..core.progress import Progress
 from .equilibrium import RobotSolver
 from .ik import inverse
 from .model import TendonRobot
@@ -41,15 +42,7 @@ __all__ = ["PhysicsRefiner", "RealtimeIK"]
 
 
 def _physics_worker(conn: Any, robot: TendonRobot, tolerance: float, max_iterations: int) -> None:
-    """The refiner's process: solve each target received, answer with the commands; stop on None or EOF.
-
-    It runs at a lower priority (nice 10) than the loop's process: on a busy machine the tick
-    comes first, and the refinement takes what is left.
-    """
-    try:
-        os.nice(10)
-    except (AttributeError, OSError):    # not on this platform: same priority
-        pass
+    """The refiner's process: solve each target received, answer with the commands; stop on None or EOF."""
     solver = RobotSolver(robot)
     while True:
         try:
@@ -81,12 +74,9 @@ class PhysicsRefiner:
     """
 
     def __init__(self, robot: TendonRobot, angle_tolerance: float, max_iterations: int = 30):
-        ctx = multiprocessing.get_context("spawn")   # no fork: the host has threads (the serial link)
-        self._conn, child = ctx.Pipe()
-        self._process = ctx.Process(target=_physics_worker, args=(child, robot, angle_tolerance, max_iterations),
-                                    name="realtime_ik physics", daemon=True)
-        self._process.start()
-        child.close()
+        # at a lower priority than the loop's process: on a busy machine the tick comes first
+        self._conn, self._process = start_worker(f"{__name__}:_physics_worker", robot, angle_tolerance,
+                                                 max_iterations, nice=10)
         self._in_flight: tuple[float, float] | None = None
         self._waiting: tuple[tuple[float, float], np.ndarray] | None = None
         self._answer: tuple[tuple[float, float], np.ndarray, np.ndarray, bool, int] | None = None
@@ -127,34 +117,7 @@ class PhysicsRefiner:
 
     def close(self, timeout: float = 0.5) -> None:
         """Stop the worker: it ends after the solve in hand, or is terminated after ``timeout`` s."""
-        try:
-            self._conn.send(None)
-        except (EOFError, OSError):
-            pass
-        self._process.join(timeout)
-        if self._process.is_alive():
-            self._process.terminate()
-            self._process.join(timeout)
-        self._conn.close()
-
-
-class _Progress:
-    """A progress line on stderr while a surrogate is built (rewritten in place on a terminal)."""
-
-    def __init__(self, what: str):
-        self.what, self.tty, self.shown = what, sys.stderr.isatty(), -1
-
-    def __call__(self, done: int, total: int) -> None:
-        pct = 100 * done // total
-        if self.tty:
-            bar = "#" * (pct // 5)
-            sys.stderr.write(f"\r{self.what}: [{bar:20s}] {done}/{total} physics solves")
-            if done == total:
-                sys.stderr.write("\n")
-        elif pct // 25 > self.shown:                # a log: a line a quarter
-            self.shown = pct // 25
-            sys.stderr.write(f"{self.what}: {done}/{total} physics solves\n")
-        sys.stderr.flush()
+        stop_worker(self._conn, self._process, timeout)
 
 
 class RealtimeIK(Node):
@@ -211,8 +174,23 @@ class RealtimeIK(Node):
         if robot is self._robot and self._surrogate is not None:
             return self._surrogate
         self._close_refiner()
-        sur, cached = load_or_build(robot, self.settings, _Progress(f"{self.id}: IK surrogate"),
-                                    cache=self.params["cache"])
+        bar: Progress | None = None
+
+        def progress(done: int, total: int) -> None:
+            nonlocal bar
+            if bar is None:
+                bar = Progress(total, f"{self.id}: IK table")
+                if not bar.enabled:          # a log, not a terminal: one line before, one after
+                    sys.stderr.write(f"{self.id}: building the IK table of this robot ({total} physics solves; "
+                                     f"cached for the next run)\n")
+            bar.update()
+
+        t0 = time.perf_counter()
+        sur, cached = load_or_build(robot, self.settings, progress, cache=self.params["cache"])
+        if bar is not None:
+            bar.close()
+            if not bar.enabled:
+                sys.stderr.write(f"{self.id}: {sur.report()} ({time.perf_counter() - t0:.1f} s)\n")
         if not math.isfinite(sur.max_error) or sur.max_error > self.params["max_error"]:
             raise ValueError(f"{sur.report()}: worse than max_error {self.params['max_error']:g} deg "
                              f"(more rings or directions, or a smaller max_tilt)")
