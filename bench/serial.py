@@ -13,7 +13,8 @@ Measured through the same ``Link`` the nodes use, opened by the same back-ends:
 
 Beside each, the physical limit of 115200 baud 8N1 (11520 bytes/s) for the line lengths used:
 a ping round trip cannot be shorter than (command + reply bytes) / 11520 s, and the command rate
-cannot exceed 11520 / (command bytes) per second (the reply travels the other way, full duplex).
+cannot exceed 11520 / (the longer of command and reply) per second (full duplex: each direction
+carries one of them; since protocol version 2 the reply to a ``T`` echoes the targets and is the longer).
 A pty does not pace bytes at the baud rate (the emulator's UART does), so a mock can beat it.
 """
 from __future__ import annotations
@@ -89,8 +90,10 @@ def main(argv: list[str] | None = None) -> int:
         acked = link.snapshot().counters["acked"] - before
         rate = acked / took
         cmd_bytes = len(sp.command(1234, "T", 999, -999, 999))
-        limit = BYTES_PER_S / cmd_bytes
-        print(f"T command rate ({acked} acked in {took:.2f} s, {cmd_bytes}-byte commands): {rate:.0f} commands/s; "
+        reply_bytes = len(sp.ok_line(1234, 0, 999, -999, 999))
+        limit = BYTES_PER_S / max(cmd_bytes, reply_bytes)
+        print(f"T command rate ({acked} acked in {took:.2f} s, {cmd_bytes}-byte commands, {reply_bytes}-byte replies): "
+              f"{rate:.0f} commands/s; "
               f"115200-baud limit {limit:.0f} commands/s "
               f"-> {'PASS' if rate >= TARGET_RATE else 'MISS'} (target >= {TARGET_RATE:g}/s)")
         snap = link.snapshot()

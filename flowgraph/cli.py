@@ -15,8 +15,10 @@
 contribute shorthand flags for it (entry points ``flowgraph.run_options``, each a
 :class:`ParamOption`): the node library's live plugin adds ``--device X`` for ``device``.
 
-Exit codes: 0 success; 1 a node ended in error (run) or the file is invalid
-(validate); 2 the command could not start (bad file, bad arguments).
+Exit codes: 0 success; 1 a node ended in error or its ``close()`` failed (run) or the
+file is invalid (validate); 2 the command could not start (bad file, bad arguments).
+A node tells the run that it did not end well (a device left in a bad state, data not
+written) by raising from ``close()``: the graph reports that on the node, as a warning.
 Values given with ``--set`` are read as YAML scalars (``3``, ``0.5``, ``true``,
 ``[1, 2]``, ``text``).  Node logs and the run summary go to stderr, outputs to
 stdout, so ``--json`` output can be piped.
@@ -177,7 +179,17 @@ def cmd_run(args: argparse.Namespace) -> int:
         graph.close()
     _log_problems(graph, seen)
     _print_run_result(args, graph, stats, rate)
-    return 1 if any(st.state == "error" for st in graph.problems.values()) else 0
+    return 1 if _failed(graph) else 0
+
+
+#: how :meth:`Graph.close` words the warning of a node whose close() raised
+CLOSE_FAILED = "close failed: "
+
+
+def _failed(graph: Graph) -> bool:
+    """A node ended in error, or raised from its close() (the run did not end well)."""
+    return any(st.state == "error" or any(w.startswith(CLOSE_FAILED) for w in st.warnings)
+               for st in graph.problems.values())
 
 
 def _build_graph(args: argparse.Namespace) -> tuple[Graph, list[tuple[str, Any]]]:

@@ -4,7 +4,9 @@
 #   the physics IK tabulated once per robot and cached, refined by the physics in a worker process,
 #   so a tick never waits for a solve) ->
 #   actuator.winder (theta = dL / r -> steps) -> serial.out (targets, latest wins), a status line
-#   every half second (core.format, core.throttle) and a CSV time series in out/live_track.csv.
+#   every half second (core.format, core.throttle), a CSV time series in out/live_track.csv and
+#   the link's events (lost, reconnected, board reset and positions restored...) in
+#   out/live_track_events.csv.
 #   flowgraph run graphs/live_track.yaml --device mock        (in-process mock board on a pty)
 #   flowgraph run graphs/live_track.yaml --device sim         (the firmware in the AVR emulator)
 #   flowgraph run graphs/live_track.yaml --device /dev/ttyACM0 --ticks 0
@@ -83,5 +85,10 @@ nodes:
     type: core.csv_write
     params: {path: out/live_track.csv, header: [t, p0, p1, p2, bend, pretension, setpoint, distance, latency], overwrite: true}
     in: {values: row.result}
+  events:
+    type: core.csv_write
+    doc: the link's events (losses, reconnects, board resets, restores), a row each time some arrive
+    params: {path: out/live_track_events.csv, header: [time, events, event], overwrite: true}
+    in: {values: out.event_row}
 outputs: {distance: sense.distance, bend: bend.result, steps: winder.steps, dL: ik.dL, reachable: ik.reachable, state: out.state, errors: out.errors, rows: log.rows}
 run: {ticks: 100, rate: 50}

@@ -20,20 +20,37 @@ DEADLINE = 20.0  # seconds: generous, a loaded CI machine may run the emulator b
 
 
 # ---- a minimal host for the protocol (independent of flowgraph_nodes.live.protocol on purpose) ------
-def checksum(body: str) -> int:
+def checksum(body: str | bytes) -> int:
+    """CRC-8: polynomial 0x07, initial 0, MSB first (PROTOCOL.md, version 2), bit by bit as the firmware."""
     c = 0
-    for b in body.encode():
+    for b in body.encode() if isinstance(body, str) else body:
         c ^= b
+        for _ in range(8):
+            c = ((c << 1) ^ 0x07) & 0xFF if c & 0x80 else (c << 1) & 0xFF
     return c
+
+
+def xor(body: str) -> int:
+    """The version 1 checksum."""
+    x = 0
+    for b in body.encode():
+        x ^= b
+    return x
 
 
 def frame(body: str) -> bytes:
     return f"{body}*{checksum(body):02X}\n".encode()
 
 
+def frame_v1(body: str) -> bytes:
+    return f"{body}*{xor(body):02X}\n".encode()
+
+
 def unframe(line: bytes) -> str:
     text = line.decode().rstrip("\n")
     body, star, xx = text.rpartition("*")
+    if star and int(xx, 16) != checksum(body) and int(xx, 16) == xor(body):
+        return "v1 " + body                  # version 1 framing (the answer to a version 1 host)
     assert star and int(xx, 16) == checksum(body), f"bad checksum from the board: {line!r}"
     return body
 
@@ -116,7 +133,8 @@ def host(board):
     port = serial.serial_for_url(board.pty, baudrate=115200, timeout=1)
     h = Host(port)
     banner = h.expect(lambda f: f[0] == "#", timeout=5, what="banner")
-    assert banner == ["#", "flowgraph-fw", "1.0.0", "1", "3"]
+    assert banner[:5] == ["#", "flowgraph-fw", "2.0.0", "2", "3"] and banner[5].isdigit()
+    h.boot_id = int(banner[5])
     try:
         yield h
     finally:
@@ -125,24 +143,103 @@ def host(board):
 
 @pytest.fixture
 def ready(host):
-    assert host.command("H", 1) == ["ok", "1", "flowgraph-fw", "1.0.0", "1", "3"]
+    """Handshaken, and the positions declared zero (Z): targets are accepted."""
+    assert host.command("H", 2) == ["ok", "1", "flowgraph-fw", "2.0.0", "2", "3", str(host.boot_id), "0"]
+    assert host.command("Z") == ["ok", "2"]
     return host
 
 
 # ---- tests -------------------------------------------------------------------------------------------
 def test_handshake_required(host):
     assert host.command("P") == ["err", "1", "5"]
-    assert host.command("H", 1)[0] == "ok"
+    assert host.command("H", 2)[0] == "ok"
     assert host.command("P") == ["ok", "3"]
 
 
 def test_version_mismatch_refused(host):
-    assert host.command("H", 2) == ["err", "1", "7"]
+    assert host.command("H", 3) == ["err", "1", "7"]
     assert host.command("T", 1, 2, 3) == ["err", "2", "5"]  # still no handshake
+    # a version 1 host (XOR checksums) gets its err 7 in its own framing, so that it reports the mismatch
+    host.send_raw(frame_v1("3 H 1"))
+    assert host.expect(lambda f: f[:3] == ["v1", "err", "3"]) == ["v1", "err", "3", "7"]
+    host.send_raw(frame_v1("4 P"))                          # any other version 1 line: a checksum error
+    assert host.reply(4) == ["err", "4", "1"]
+
+
+def test_targets_refused_until_the_positions_are_known(host, board):
+    """After a start the step counters say 0 but nobody knows where the axes are: no T until A or Z."""
+    assert host.command("H", 2)[-1] == "0"                  # positions unknown
+    assert host.command("T", 100, 0, 0) == ["err", "2", "9"]
+    assert not host.status()["flags"] & 16
+    assert host.command("A", 500, -300, 7) == ["ok", "3", "500", "-300", "7"]   # set (at rest), echoed
+    s = host.status()
+    assert s["flags"] & 16 and s["pos"] == s["target"] == (500, -300, 7)
+    assert board.steps() == (0, 0, 0)                        # declaring positions moves nothing
+    assert host.command("T", 600, -300, 7) == ["ok", "4", "0", "600", "-300", "7"]
+    host.wait_at_rest()
+    assert board.steps() == (100, 0, 0)
+
+
+def test_set_positions_only_at_rest(ready, board):
+    ready.command("T", 5000, 0, 0)
+    assert ready.command("A", 1, 2, 3)[2] == "8"             # moving: refused
+    ready.wait_at_rest()
+    assert ready.command("A", 1, 2, 3)[0] == "ok"
+    assert ready.status()["pos"] == (1, 2, 3)
+    assert ready.command("A", 1, 2)[2] == "3"
+
+
+def test_a_reset_forgets_the_positions_and_changes_the_boot_id(ready, board):
+    ready.command("T", 800, -400, 200)
+    ready.wait_at_rest()
+    board.reset()                                            # as the DTR line of a re-opened Uno does
+    banner = ready.expect(lambda f: f[0] == "#", what="the banner after the reset")
+    assert int(banner[5]) == ready.boot_id + 1               # a counter in EEPROM
+    assert ready.command("T", 800, -400, 200)[2] == "5"      # a new session: no handshake yet
+    assert ready.command("H", 2)[-2:] == [banner[5], "0"]    # ... and positions unknown
+    s = ready.status()
+    assert s["pos"] == (0, 0, 0) and not s["flags"] & 16
+    assert ready.command("T", 800, -400, 200)[2] == "9"      # the re-sent absolute target is refused
+    assert board.steps() == (800, -400, 200)                 # the axes never moved again
+    assert ready.command("A", 800, -400, 200)[0] == "ok"     # restored by the host
+    assert ready.command("T", 800, -400, 200)[3:] == ["800", "-400", "200"]
+    time.sleep(0.1)
+    assert board.steps() == (800, -400, 200)
+
+
+def test_numbers_beyond_int32_are_refused_and_within_it_clamped(ready, board):
+    assert ready.command("T", 2**31, 0, 0)[2] == "3"
+    assert ready.command("T", 0, -2**31 - 1, 0)[2] == "3"
+    ok = ready.command("T", 2**31 - 1, -2**31, 0)            # the extremes parse, and are clamped to travel
+    assert ok[0] == "ok" and ok[2:] == ["3", "20000", "-20000", "0"]
+    ready.command("S")
+
+
+def test_nul_and_other_bytes_no_line_carries_are_refused(ready):
+    body = "30 P"
+    good = frame(body)
+    for i in range(1, len(body) + 4):                        # a NUL anywhere after the first byte
+        ready.send_raw(good[:i] + b"\x00" + good[i:])
+        assert ready.reply(30) == ["err", "30", "1"], i
+    ready.send_raw(b"31 P\x7f" + frame("31 P")[4:])          # DEL inside a line
+    assert ready.reply(31) == ["err", "31", "1"]
+    ready.send_raw(b"\x00\x00" + frame("32 P"))              # before a line: noise, dropped
+    assert ready.reply(32) == ["ok", "32"]
+
+
+def test_a_lost_nul_is_caught_by_the_crc_where_xor_was_blind(ready):
+    """A sender's line checked with a NUL in it arrives without it: the same XOR, another CRC."""
+    body = "33 W 1000"
+    for i in range(1, len(body)):
+        sent = body[:i] + "\x00" + body[i:]
+        assert xor(sent) == xor(body) and checksum(sent) != checksum(body)
+        ready.send_raw(f"{body}*{checksum(sent):02X}\n".encode())
+        assert ready.reply(33) == ["err", "33", "1"], i
+    assert ready.command("P")[0] == "ok"
 
 
 def test_target_reached_and_steps_counted(ready, board):
-    assert ready.command("T", 1000, -500, 300)[:3] == ["ok", "2", "0"]
+    assert ready.command("T", 1000, -500, 300) == ["ok", "3", "0", "1000", "-500", "300"]
     s = ready.wait_at_rest()
     assert s["pos"] == s["target"] == (1000, -500, 300)
     assert board.steps() == (1000, -500, 300)
@@ -161,7 +258,7 @@ def test_clamping(ready, board):
     for axis in range(3):
         assert ready.command("L", axis, -300, 300, 8000, 50000)[0] == "ok"
     ok = ready.command("T", 2000, 50, -5000)
-    assert ok[0] == "ok" and int(ok[2]) == 0b101
+    assert ok[0] == "ok" and int(ok[2]) == 0b101 and ok[3:] == ["300", "50", "-300"]
     s = ready.wait_at_rest()
     assert s["target"] == (300, 50, -300)
     assert board.steps() == (300, 50, -300)
@@ -222,7 +319,7 @@ def test_stop_decelerates_and_holds(ready, board):
 
 def test_zero_only_at_rest(ready, board):
     ready.command("T", 5000, 0, 0)
-    assert ready.command("Z")[2] == "3"
+    assert ready.command("Z")[2] == "8"
     ready.wait_at_rest()
     assert ready.command("Z")[0] == "ok"
     assert ready.status()["pos"] == (0, 0, 0)
@@ -262,6 +359,15 @@ def test_report_out_of_range(ready, board, mv):
     board.set_adc(0, mv)
     ready.command("R", 10)
     ready.expect(lambda f: f[0] == "r" and f[5] == "0", what="out-of-range report")
+
+
+def test_commands_with_arguments_echo_them(ready):
+    """A line that lost a byte passes a CRC-8 about once in 256: the host compares the echo with what it sent."""
+    assert ready.command("W", 800) == ["ok", "3", "800"]
+    assert ready.command("R", 0) == ["ok", "4", "0"]
+    assert ready.command("L", 2, -5000, 5000, 3000, 20000) == ["ok", "5", "2", "-5000", "5000", "3000", "20000"]
+    assert ready.command("A", 0, 0, 0) == ["ok", "6", "0", "0", "0"]
+    assert ready.command("P") == ["ok", "7"] and ready.command("S") == ["ok", "8"]
 
 
 def test_reports_are_periodic(ready):

@@ -187,10 +187,13 @@ class TestSocketURL(LinkConformance):
     def test_the_network_drops_and_the_link_reconnects(self, link, bridge):
         link.set_target([10, 20, 30])
         wait_until(lambda: link.snapshot().target_acked, what="the first target")
+        wait_until(lambda: link.health().rest_positions == (10, 20, 30), what="the board acknowledged at rest")
         bridge.cut()
         wait_until(lambda: bridge.connections >= 2 and link.snapshot().connected, what="reconnected over TCP")
         assert link.snapshot().counters["reconnects"] >= 1
+        # the bridge opened the board's port again, which resets it (as an Uno): the link restored its positions
         wait_until(lambda: link.status().positions == (10, 20, 30), what="the target still held")
+        assert link.snapshot().counters["restores"] >= 1 and bridge.board.physical_positions == [10, 20, 30]
 
 
 def _open_plugin_board(url: str) -> Endpoint:

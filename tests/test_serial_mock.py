@@ -66,25 +66,48 @@ def small_limits(link, lo=-400, hi=400):
 def test_handshake(board, make_link):
     link = connected(make_link, board)
     assert link.state == "connected" and board.handshaken
-    assert link.board_info == {"firmware": "flowgraph-fw", "version": "1.0.0-mock", "protocol": 1, "axes": 3}
+    boot = board.boot_id
+    assert link.board_info == {"firmware": "flowgraph-fw", "version": "2.0.0-mock", "protocol": 2, "axes": 3,
+                               "boot_id": boot, "positions_known": False}
     wait_until(lambda: link.banner is not None, what="the banner (printed when the port opens)")
-    assert link.banner == sp.Banner("flowgraph-fw", "1.0.0-mock", 1, 3)
+    assert link.banner == sp.Banner("flowgraph-fw", "2.0.0-mock", 2, 3, boot)
     assert link.call("P").ok
+    # a board that just started knows no positions: at the first connection they are taken as home (Z)
+    health = link.health()
+    assert health.healthy and health.positions_known and health.boot_id == boot and board.positions_known
+    assert [e.name for e in link.events_since(0)] == ["homed"]
 
 
-def test_version_mismatch_is_refused_with_both_versions():
-    board = MockBoard(protocol_version=2).start()
+def test_a_version_1_board_is_refused_naming_the_firmware_to_flash():
+    board = MockBoard(protocol_version=1).start()
     link = Link(lambda: board.path, name="old-board")
     try:
         link.start()
         with pytest.raises(VersionMismatch) as info:
             link.wait_connected(5.0)
         msg = str(info.value)
-        assert "protocol version mismatch" in msg and "host speaks protocol version 1" in msg
-        assert "speaks protocol version 2" in msg
-        assert link.state == "error" and not board.handshaken
+        assert "protocol version mismatch" in msg and "host speaks protocol version 2" in msg
+        assert "(flowgraph-fw 1.0.0-mock) speaks protocol version 1" in msg
+        assert "firmware/flowgraph_fw" in msg and "bash firmware/build.sh" in msg
+        assert link.state == "error" and not board.handshaken and board.received == []
+        assert link.counters["legacy_lines"] >= 2
         with pytest.raises(LinkError, match="not connected"):
             link.request("P")
+    finally:
+        link.close()
+        board.stop()
+
+
+def test_a_newer_board_is_refused_with_both_versions():
+    board = MockBoard(protocol_version=3).start()
+    link = Link(lambda: board.path, name="new-board")
+    try:
+        link.start()
+        with pytest.raises(VersionMismatch) as info:
+            link.wait_connected(5.0)
+        msg = str(info.value)
+        assert "host speaks protocol version 2" in msg and "speaks protocol version 3" in msg
+        assert link.state == "error" and not board.handshaken
     finally:
         link.close()
         board.stop()
@@ -96,7 +119,11 @@ def test_commands_before_the_handshake_are_refused(board):
     try:
         port.write(sp.command(1, "P"))
         lines = {sp.parse_line(port.readline()), sp.parse_line(port.readline())}
-        assert lines == {sp.Banner("flowgraph-fw", "1.0.0-mock", 1, 3), sp.Reply(1, False, sp.ERR_NO_HANDSHAKE)}
+        assert lines == {sp.Banner("flowgraph-fw", "2.0.0-mock", 2, 3, board.boot_id),
+                         sp.Reply(1, False, sp.ERR_NO_HANDSHAKE)}
+        # a version 1 host's handshake is answered in version 1 framing, so that it reports a mismatch
+        port.write(sp.frame("2 H 1", version=1))
+        assert sp.parse_line(port.readline(), version=1) == sp.Reply(2, False, sp.ERR_VERSION)
     finally:
         port.close()
 
@@ -229,6 +256,7 @@ def test_port_vanishing_and_coming_back(board, make_link):
     link = connected(make_link, board)
     link.set_target([50, 50, 50])
     wait_until(lambda: link.target_acked)
+    wait_until(lambda: link.health().rest_positions == (50, 50, 50), what="the board acknowledged at rest")
     old = board.path
     board.unplug()
     wait_until(lambda: link.state == "disconnected", what="disconnected")
@@ -239,7 +267,9 @@ def test_port_vanishing_and_coming_back(board, make_link):
     assert board.path != old or board.path is not None
     wait_until(lambda: link.state == "connected", what="reconnected")
     wait_until(lambda: board.positions == [80, -80, 40], what="latest target re-sent and reached")
-    assert link.counters["reconnects"] == 1
+    # the board reset at the replug; the link restored (50, 50, 50) first: the arm went 30 steps, not 80
+    assert board.physical_positions == [80, -80, 40]
+    assert link.counters["reconnects"] == 1 and link.counters["resets"] == 1 and link.counters["restores"] == 1
 
 
 # -- the nodes in a graph ---------------------------------------------------------------------------
@@ -254,7 +284,8 @@ def _graph(device, steps=(100, -100, 60), **sensor):
         "outputs": {"distance": "sense.distance", "positions": "sense.positions", "stale": "sense.stale",
                     "age": "sense.age", "malformed": "sense.malformed", "reports": "sense.reports",
                     "state": "out.state", "acked": "out.acked", "counters": "out.counters",
-                    "latency": "out.latency", "clamped": "out.clamped"},
+                    "latency": "out.latency", "clamped": "out.clamped", "positions_known": "out.positions_known",
+                    "events": "out.events"},
     })
 
 
@@ -293,6 +324,7 @@ def test_graph_resumes_after_the_port_vanishes():
     try:
         link = shared_links["mock:vanish"]
         tick_until(g, lambda o: o["acked"], what="first target acked")
+        wait_until(lambda: link.health().rest_positions == (40, 40, 40), what="the board acknowledged at rest")
         link.board.unplug()
         tick_until(g, lambda o: o["state"] == "disconnected", what="disconnected")
         g.set("target.value", [-60, 30, 90])
@@ -300,8 +332,9 @@ def test_graph_resumes_after_the_port_vanishes():
         link.board.replug()
         out = tick_until(g, lambda o: o["state"] == "connected" and o["positions"].tolist() == [-60, 30, 90],
                          what="reconnected, latest target reached")
-        assert out["counters"]["reconnects"] == 1 and out["acked"]
-        assert g.problems == {}
+        assert out["counters"]["reconnects"] == 1 and out["acked"] and out["positions_known"]
+        assert link.board.physical_positions == [-60, 30, 90]
+        out = tick_until(g, lambda o: g.problems == {}, what="the reset's warning gone with its compute")
     finally:
         g.close()
 
@@ -319,13 +352,14 @@ def test_graph_version_mismatch_is_a_node_error(monkeypatch):
     real = MockBoard.__init__
 
     def old_board(self, *a, **kw):
-        real(self, *a, **{**kw, "protocol_version": 2})
+        real(self, *a, **{**kw, "protocol_version": 1})
     monkeypatch.setattr(MockBoard, "__init__", old_board)
     g = _graph("mock:old")
     try:
         g.tick(0.02)
         st = g.status("out")
         assert st.state == "error" and "protocol version mismatch" in str(st.as_dict())
+        assert "firmware/flowgraph_fw" in str(st.as_dict())
     finally:
         g.close()
 

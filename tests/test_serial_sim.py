@@ -94,15 +94,131 @@ def test_live_track_graph_closes_the_loop_on_the_emulator(tmp_path):
         g.close()
 
 
-def test_port_vanishes_and_comes_back_and_the_target_is_resent(link):
-    link.set_target([300, 0, -150])
-    wait_until(lambda: link.board.steps() == (300, 0, -150), what="the first target")
-    before = link.board.steps()
+def _names(link):
+    return [e.name for e in link.events_since(0)]
+
+
+def test_reset_after_replug_restores_the_positions_and_never_moves_twice(link, caplog):
+    """Issue 13: after unplug and replug the Uno restarts at 0; the link must not drive the axes again."""
+    link.subscribe(20)
+    link.set_target([2000, -1000, 500])
+    wait_until(lambda: link.board.steps() == (2000, -1000, 500), what="the first target")
+    wait_until(lambda: link.health().rest_positions == (2000, -1000, 500), what="the board acknowledged at rest")
+    boot = link.health().boot_id
     link.board.unplug()                               # the USB cable pulled
     wait_until(lambda: link.state == "disconnected", what="the link to notice")
-    link.board.replug()                               # back, at a new pty path; the Uno resets
-    wait_until(lambda: link.state == "connected", what="the link to reconnect")
-    # the board restarted at zero, and the link re-sent the latest target: it is driven there again
-    wait_until(lambda: tuple(b - a for a, b in zip(before, link.board.steps())) == (300, 0, -150),
-               what="the latest target re-sent after the reconnect")
-    assert link.counters["reconnects"] >= 1
+    link.board.replug()                               # back, at a new pty path; the Uno resets when opened
+    wait_until(lambda: link.state == "connected" and link.health().positions_known, what="reconnected, restored")
+    wait_until(lambda: "resubscribed" in _names(link), what="reports subscribed again")
+    time.sleep(0.3)                                   # time enough for a second trip, had the target gone first
+    assert link.board.steps() == (2000, -1000, 500)   # the physical STEP count: no double move
+    assert link.status().positions == (2000, -1000, 500)
+    health = link.health()
+    assert health.healthy and health.boot_id != boot and health.resets == 1 and health.losses == 1
+    c = link.snapshot().counters
+    assert (c["reconnects"], c["resets"], c["restores"], c["resubscriptions"]) == (1, 1, 1, 1)
+    assert _names(link)[-4:] == ["lost", "board_reset", "reconnected", "resubscribed"]
+    reset = next(e for e in link.events_since(0) if e.name == "board_reset")
+    assert "positions restored to [2000, -1000, 500]" in reset.detail and reset.level == "warning"
+    logged = [r.getMessage() for r in caplog.records if r.name == "flowgraph.live"]
+    assert any(" lost: " in m for m in logged) and any("board_reset" in m and "restored" in m for m in logged)
+    # and the latest target still drives the axes from where they are
+    link.set_target([2100, -1000, 500])
+    wait_until(lambda: link.board.steps() == (2100, -1000, 500), what="a new target after the restore")
+
+
+def test_replug_while_moving_sends_no_target_until_homed(link):
+    link.set_target([20000, 0, 0])                    # five seconds away
+    wait_until(lambda: link.board.steps()[0] > 300, what="axis 0 under way")
+    link.board.unplug()                               # lost mid-move: nobody knows where it stops
+    wait_until(lambda: link.state == "disconnected", what="the link to notice")
+    link.board.replug()                               # (the MCU ran on until the re-open reset it)
+    wait_until(lambda: link.state == "connected", what="reconnected")
+    wait_until(lambda: "homing_required" in _names(link), what="homing required")
+    health = link.health()
+    assert not health.healthy and not health.positions_known and "homed" in health.problem
+    held = link.board.steps()
+    time.sleep(0.3)
+    assert link.board.steps() == held                 # nothing moves after the reset
+    with pytest.raises(Exception, match="positions are unknown"):
+        link.request("T", 0, 0, 0)
+    assert link.home().ok                             # the operator homed the axes where they are
+    wait_until(lambda: link.board.steps() != held, what="the latest target, from the new home")
+    assert link.health().positions_known
+
+
+def test_non_finite_and_oversized_targets_are_refused_before_anything_is_sent(link, tmp_path):
+    sent = link.snapshot().counters["sent"]
+    for bad in ([1e20, 1e20, 1e20], [float("nan"), 0, 0], [2**31, 0, 0]):
+        with pytest.raises(ValueError):
+            link.set_target(bad)
+    with pytest.raises(ValueError, match="int32"):
+        link.request("T", 2**31, 0, 0)
+    assert link.snapshot().counters["sent"] == sent and link.snapshot().target is None
+    # within int32 the firmware clamps to travel, as the mock board does
+    reply = link.call("T", 2**31 - 1, -2**31, 0)
+    from flowgraph_nodes.live.mockboard import MockBoard
+    from flowgraph_nodes.live.link import Link
+    board = MockBoard().start()
+    mock = Link(lambda: board.path, name="mock").start()
+    try:
+        assert mock.wait_connected(5.0)
+        assert mock.call("T", 2**31 - 1, -2**31, 0).values == reply.values == ("3", "20000", "-20000", "0")
+    finally:
+        mock.close()
+        board.stop()
+    link.call("S")
+
+
+def test_an_oversized_target_in_a_graph_is_a_node_error_and_the_link_stays_up():
+    g = flowgraph.load({
+        "flowgraph": 1, "name": "huge",
+        "nodes": {"target": {"type": "core.value", "params": {"value": [1e20, 1e20, 1e20]}},
+                  "out": {"type": "serial.out", "params": {"device": "sim://huge"}, "in": {"steps": "target.value"}}},
+        "outputs": {"state": "out.state"},
+    })
+    try:
+        from flowgraph_nodes.live.sharing import shared_links
+        link = shared_links["sim://huge"]
+        assert link.wait_connected(20.0)
+        boot = link.health().boot_id
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline:
+            g.tick(0.02)
+            time.sleep(0.02)
+        st = g.status("out")
+        assert st.state == "error" and "int32" in st.message and "nothing sent" in st.message
+        c = link.snapshot().counters
+        assert c["reconnects"] == 0 and c["losses"] == 0 and link.health().boot_id == boot   # never reset
+        assert link.board.steps() == (0, 0, 0)
+        g.set("target.value", [float("nan"), 0, 0])
+        g.tick(0.02)
+        assert "finite" in g.status("out").message
+        g.set("target.value", [100, 0, 0])
+        tick = lambda: (g.tick(0.02), g.status("out").state == "ok" and link.board.steps() == (100, 0, 0))[1]
+        wait_until(tick, what="a good target after the bad ones")
+    finally:
+        g.close()
+
+
+def test_a_board_lost_for_good_is_reported_and_fails_the_close(caplog):
+    g = flowgraph.load({
+        "flowgraph": 1, "name": "lost",
+        "nodes": {"target": {"type": "core.value", "params": {"value": [50, 0, 0]}},
+                  "out": {"type": "serial.out", "params": {"device": "sim://lost"}, "in": {"steps": "target.value"}}},
+        "outputs": {"state": "out.state", "events": "out.events", "errors": "out.errors"},
+    })
+    try:
+        from flowgraph_nodes.live.sharing import shared_links
+        link = shared_links["sim://lost"]
+        wait_until(lambda: (g.tick(0.02), link.board.steps() == (50, 0, 0))[1], what="the target")
+        link.board.unplug()
+        wait_until(lambda: (g.tick(0.02), g.outputs["state"] == "disconnected")[1], what="the loss, on the outputs")
+        warnings = g.status("out").warnings
+        assert any(" lost: link lost" in w for w in warnings) and g.outputs["errors"] >= 1
+        assert link.snapshot().counters["losses"] == 1
+        assert any(r.name == "flowgraph.live" and " lost: " in r.getMessage() for r in caplog.records)
+    finally:
+        g.close()
+    assert any(w.startswith("close failed: LinkError: the link ended unhealthy: sim://lost: disconnected since")
+               for w in g.status("out").warnings)

@@ -1,5 +1,11 @@
 // flowgraph-fw: three tendon-winder steppers, an IR distance sensor and a temperature sensor on an
-// Arduino Uno, driven over the serial protocol in ../PROTOCOL.md (version 1).
+// Arduino Uno, driven over the serial protocol in ../PROTOCOL.md (version 2).
+//
+// Safety (PROTOCOL.md, "Positions"): after a reset the step counters restart at 0 but the axes have not
+// moved, so the board does not know where they are. Until the host says so (A: set positions, or Z:
+// declare them zero; both only at rest) every target is refused with err 9, so a host that re-sends its
+// last absolute target after a reconnect cannot drive the axes the whole distance again. The boot id
+// (a counter in EEPROM, +1 at every start) in the banner and the handshake tells the host a reset happened.
 //
 // Structure (grbl's rule: interrupts only move bits, the main loop does the work):
 // - Timer1 compare ISR at STEP_HZ: one phase accumulator per axis (a DDA). Each tick it lowers the STEP
@@ -12,6 +18,7 @@
 //   accel * dt per update. That is a trapezoidal (or triangular) profile that replans from the current
 //   state whenever the target changes, so the latest target wins without a jump in velocity.
 
+#include <avr/eeprom.h>
 #include <avr/io.h>
 #include <avr/interrupt.h>
 #include <avr/sleep.h>
@@ -23,8 +30,9 @@
 
 // ---- identity --------------------------------------------------------------------------------------
 #define FW_NAME "flowgraph-fw"
-#define FW_VERSION "1.0.0"
-#define PROTOCOL_VERSION 1
+#define FW_VERSION "2.0.0"
+#define PROTOCOL_VERSION 2
+#define LEGACY_VERSION 1     // XOR-framed: a version 1 host's handshake is answered in it (err 7)
 #define BAUD 115200UL
 
 // ---- protocol limits -------------------------------------------------------------------------------
@@ -40,12 +48,18 @@
 #define E_NO_HANDSHAKE 5
 #define E_ESTOP 6
 #define E_VERSION 7
+#define E_MOVING 8           // A or Z while an axis moves
+#define E_POSITIONS 9        // T while the positions are unknown (since the start: send A or Z)
 
 // report flags
 #define F_MOVING 1
 #define F_WATCHDOG 2
 #define F_ESTOP 4
 #define F_CLAMPED 8
+#define F_KNOWN 16           // the positions are known (set by A or Z since the start)
+
+// the boot counter's EEPROM cell (a fresh chip reads 0xFFFF, so its first boot id is 0)
+#define EEPROM_BOOT_ID ((uint16_t *)0)
 
 // ---- sensors ---------------------------------------------------------------------------------------
 #define PIN_IR A0
@@ -63,6 +77,8 @@ static bool handshaken = false;
 static bool estop = false;
 static bool watchdog_tripped = false;
 static bool clamped_since_report = false;
+static bool positions_known = false;                // A or Z since the start
+static uint16_t boot_id = 0;
 static uint32_t watchdog_ms = WATCHDOG_DEFAULT_MS;  // 0 = off
 static uint32_t last_rx_ms = 0;
 static bool watchdog_armed = false;                 // re-armed by every received byte
@@ -73,6 +89,7 @@ static uint32_t last_update_us = 0;
 static char line[LINE_MAX + 1];
 static uint8_t line_len = 0;
 static bool line_overflow = false;
+static bool line_bad = false;   // a byte outside printable ASCII inside the line (a NUL from a break, noise)
 
 // ---- output ----------------------------------------------------------------------------------------
 // One outgoing line is assembled here, then sent with its checksum.
@@ -98,15 +115,33 @@ static void out_sp_long(int32_t v) {
 
 static const char HEX_DIGITS[] = "0123456789ABCDEF";
 
-static void out_send() {
+// CRC-8, polynomial 0x07, initial 0x00, MSB first, no final XOR (CRC-8/SMBUS; "123456789" gives 0xF4).
+// Bitwise: 8 shifts a byte, ~30 us for a full line at 16 MHz, no 256-byte table in the Uno's 2 KB of RAM.
+static uint8_t crc8(const char *s, uint8_t n) {
+    uint8_t c = 0;
+    while (n--) {
+        c ^= (uint8_t)*s++;
+        for (uint8_t b = 0; b < 8; b++) c = (c & 0x80) ? (uint8_t)((c << 1) ^ 0x07) : (uint8_t)(c << 1);
+    }
+    return c;
+}
+
+// The version 1 checksum (XOR), only to recognise a version 1 host's handshake.
+static uint8_t xor8(const char *s, uint8_t n) {
     uint8_t x = 0;
-    for (uint8_t i = 0; i < out_len; i++) x ^= (uint8_t)out[i];
+    while (n--) x ^= (uint8_t)*s++;
+    return x;
+}
+
+static void out_send_framed(uint8_t check) {
     out[out_len++] = '*';
-    out[out_len++] = HEX_DIGITS[x >> 4];
-    out[out_len++] = HEX_DIGITS[x & 15];
+    out[out_len++] = HEX_DIGITS[check >> 4];
+    out[out_len++] = HEX_DIGITS[check & 15];
     out[out_len++] = '\n';
     Serial.write((const uint8_t *)out, out_len);
 }
+
+static void out_send() { out_send_framed(crc8(out, out_len)); }
 
 static void reply_ok_begin(int32_t seq) {
     out_begin();
@@ -128,6 +163,7 @@ static void send_banner() {
     out_str("# " FW_NAME " " FW_VERSION);
     out_sp_long(PROTOCOL_VERSION);
     out_sp_long(N_AXES);
+    out_sp_long(boot_id);
     out_send();
 }
 
@@ -154,6 +190,7 @@ static uint8_t flags() {
     if (watchdog_tripped) f |= F_WATCHDOG;
     if (estop) f |= F_ESTOP;
     if (clamped_since_report) f |= F_CLAMPED;
+    if (positions_known) f |= F_KNOWN;
     return f;
 }
 
@@ -247,19 +284,26 @@ static void execute(int32_t seq, char letter, const int32_t *a, uint8_t n) {
         out_str(" " FW_NAME " " FW_VERSION);
         out_sp_long(PROTOCOL_VERSION);
         out_sp_long(N_AXES);
+        out_sp_long(boot_id);
+        out_sp_long(positions_known ? 1 : 0);
         return out_send();
     }
-    if (!strchr("TSRWLZPX", letter)) return reply_err(seq, E_UNKNOWN);
+    if (!strchr("TSRWLZAPX", letter)) return reply_err(seq, E_UNKNOWN);
     if (!handshaken) return reply_err(seq, E_NO_HANDSHAKE);
     switch (letter) {
     case 'T': {
         if (n != N_AXES) return reply_err(seq, E_ARGS);
         if (estop) return reply_err(seq, E_ESTOP);
+        if (!positions_known) return reply_err(seq, E_POSITIONS);
         uint8_t mask = motion_set_targets(a);
         if (mask) clamped_since_report = true;
         watchdog_tripped = false;
+        // echo what was accepted (clamped): the host compares it with what it sent
+        int32_t t[N_AXES];
+        motion_targets(t);
         reply_ok_begin(seq);
         out_sp_long(mask);
+        for (uint8_t k = 0; k < N_AXES; k++) out_sp_long(t[k]);
         return out_send();
     }
     case 'S':
@@ -282,8 +326,17 @@ static void execute(int32_t seq, char letter, const int32_t *a, uint8_t n) {
         if (motion_set_limits((uint8_t)a[0], a[1], a[2], a[3], a[4])) clamped_since_report = true;
         break;
     }
-    case 'Z':
-        if (n != 0 || !motion_zero()) return reply_err(seq, E_ARGS);
+    case 'Z': {
+        if (n != 0) return reply_err(seq, E_ARGS);
+        const int32_t zero[N_AXES] = {0, 0, 0};
+        if (!motion_set_positions(zero)) return reply_err(seq, E_MOVING);
+        positions_known = true;
+        break;
+    }
+    case 'A':
+        if (n != N_AXES) return reply_err(seq, E_ARGS);
+        if (!motion_set_positions(a)) return reply_err(seq, E_MOVING);
+        positions_known = true;
         break;
     case 'P':
         if (n != 0) return reply_err(seq, E_ARGS);
@@ -293,23 +346,47 @@ static void execute(int32_t seq, char letter, const int32_t *a, uint8_t n) {
         estop = false;
         break;
     }
+    // echo the arguments (R, W, L, A): a line that lost a byte can pass the CRC (about 1 in 256), the echo cannot
     reply_ok_begin(seq);
+    for (uint8_t i = 0; i < n; i++) out_sp_long(a[i]);
     out_send();
+}
+
+// A version 1 host's "<seq> H <n>" (its checksum the XOR): answer err 7 in its framing, so that it reports
+// a version mismatch instead of retrying checksum errors.
+static bool legacy_handshake(const char *body, uint8_t n, uint8_t want) {
+    if (xor8(body, n) != want) return false;
+    const char *p = body;
+    int32_t seq, version;
+    if (*p == '-' || !parse_long(&p, &seq) || seq > 9999 || p - body > 4) return false;
+    if (p[0] != ' ' || p[1] != 'H' || p[2] != ' ') return false;
+    p += 3;
+    if (!parse_long(&p, &version) || *p != '\0') return false;
+    out_begin();
+    out_str("err");
+    out_sp_long(seq);
+    out_sp_long(E_VERSION);
+    out_send_framed(xor8(out, out_len));
+    return true;
 }
 
 // Handle one complete line (without '\n' and '\r').
 static void handle_line() {
     line[line_len] = '\0';
     if (line_overflow) return reply_err(leading_seq(line), E_TOO_LONG);
+    if (line_bad) return reply_err(leading_seq(line), E_CHECKSUM);
     char *star = strrchr(line, '*');
     if (!star || star[1] == '\0' || star[2] == '\0' || star[3] != '\0' || hex_value(star[1]) < 0 ||
         hex_value(star[2]) < 0)
         return reply_err(leading_seq(line), E_CHECKSUM);
     uint8_t want = (uint8_t)(hex_value(star[1]) << 4 | hex_value(star[2]));
-    uint8_t x = 0;
-    for (const char *c = line; c < star; c++) x ^= (uint8_t)*c;
+    uint8_t body_len = (uint8_t)(star - line);
+    uint8_t crc = crc8(line, body_len);
     *star = '\0';
-    if (x != want) return reply_err(leading_seq(line), E_CHECKSUM);
+    if (crc != want) {
+        if (legacy_handshake(line, body_len, want)) return;
+        return reply_err(leading_seq(line), E_CHECKSUM);
+    }
 
     // <seq> <letter> [args]
     const char *p = line;
@@ -340,19 +417,27 @@ static void handle_byte(uint8_t c) {
         return send_event("estop");
     }
     if (c == '\n') {
-        if (line_len > 0 || line_overflow) handle_line();
+        if (line_len > 0 || line_overflow || line_bad) handle_line();
         line_len = 0;
         line_overflow = false;
+        line_bad = false;
         return;
     }
     if (c == '\r') return;
     if (line_len == 0 && !line_overflow && (c < 0x20 || c > 0x7E || c == ' ')) return;  // noise between lines
+    if (c < 0x20 || c > 0x7E) {  // inside a line: no sender puts it there, the CRC may miss it (1 in 128)
+        line_bad = true;
+        return;
+    }
     if (line_len < LINE_MAX - 1) line[line_len++] = (char)c;
     else line_overflow = true;  // keep the first bytes for the seq number
 }
 
 // ---- main ------------------------------------------------------------------------------------------
 void setup() {
+    // a new boot id at every start: the host tells a reset from a reconnect by it
+    boot_id = (uint16_t)(eeprom_read_word(EEPROM_BOOT_ID) + 1);
+    eeprom_update_word(EEPROM_BOOT_ID, boot_id);
     motion_init();
     Serial.begin(BAUD);
     last_rx_ms = millis();

@@ -215,10 +215,14 @@ bool motion_moving() {
     return false;
 }
 
-bool motion_zero() {
+bool motion_set_positions(const int32_t *positions) {
     if (motion_moving()) return false;
     noInterrupts();
-    for (uint8_t k = 0; k < N_AXES; k++) axes[k].pos = axes[k].target = 0;
+    for (uint8_t k = 0; k < N_AXES; k++) {
+        axes[k].pos = axes[k].target = positions[k];
+        axes[k].acc = 0;
+        axes[k].v = 0;
+    }
     interrupts();
     return true;
 }

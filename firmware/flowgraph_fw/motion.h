@@ -18,8 +18,8 @@ void motion_stop();
 void motion_halt();
 // Set one axis's limits; returns true when its target had to be clamped into them.
 bool motion_set_limits(uint8_t axis, int32_t lo, int32_t hi, int32_t speed, int32_t accel);
-// Declare the current positions zero; false (and nothing done) unless all axes are at rest.
-bool motion_zero();
+// Declare the current positions (targets too); false (and nothing done) unless all axes are at rest.
+bool motion_set_positions(const int32_t *positions);
 bool motion_moving();
 void motion_positions(int32_t *out);
 void motion_targets(int32_t *out);

@@ -14,7 +14,7 @@ Examples
 >>> seq, data = w.frame("T", (1, 2, 3))
 >>> w.mark_sent(Pending("T", (1, 2, 3)), seq, data)
 >>> seq, data, w.used
-(1, b'1 T 1 2 3*55\\n', 13)
+(1, b'1 T 1 2 3*BD\\n', 13)
 >>> w.frame("T", (4, 5, 6)) is None        # 13 + 13 bytes would not fit in 20
 True
 >>> w.answered(1).letter, w.used
@@ -41,7 +41,9 @@ class Pending:
     """A command sent (or to be sent) and its fate: ``wait()`` returns the :class:`~flowgraph_nodes.live.protocol.Reply`.
 
     ``internal`` commands are the link's own (handshake, watchdog, keep-alive, targets); a
-    disconnect fails only the others, whose callers are waiting.
+    disconnect fails only the others, whose callers are waiting.  ``note`` says why the link
+    sent one, where its answer means more than "done" (``"resubscribe"``: reports again after a
+    reconnect).
     """
 
     letter: str
@@ -54,6 +56,7 @@ class Pending:
     error: BaseException | None = None
     rtt: float | None = None
     internal: bool = False
+    note: str = ""
     done: threading.Event = field(default_factory=threading.Event)
 
     def wait(self, timeout: float | None = None) -> sp.Reply:

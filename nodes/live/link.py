@@ -6,7 +6,8 @@ runs a background thread that handshakes, reads and splits lines, dispatches rep
 number), reports, status lines and events, retries, keeps the board's watchdog fed, and
 reconnects after the port vanishes.  Writes happen on the caller's thread (no wake-up delay)
 under the link's lock.  Readers outside the link see it through :meth:`Link.snapshot`, one
-immutable :class:`~flowgraph_nodes.live.snapshot.LinkSnapshot` taken under that lock.
+immutable :class:`~flowgraph_nodes.live.snapshot.LinkSnapshot` taken under that lock, and
+:meth:`Link.health` and :meth:`Link.events_since`.
 
 - **Flow control**: grbl's character counting: the bytes of commands sent but not yet answered
   never exceed the board's 64-byte receive buffer (``flow="count"``), or one command in flight
@@ -15,14 +16,37 @@ immutable :class:`~flowgraph_nodes.live.snapshot.LinkSnapshot` taken under that 
   with a new sequence number, up to ``retries`` times.
 - **Targets**: :meth:`Link.set_target` keeps only the latest; it is written when the flow
   control allows, so a link slower than the tick coalesces targets (latest wins).  After a
-  reconnect or a watchdog event the latest target is sent again.
+  reconnect or a watchdog event the latest target is sent again, *if* the board's positions are
+  known (below).  The board echoes the arguments of every command it accepts (``T``: the targets
+  it took); an echo that differs from what was sent (a line that lost a byte and still passed the
+  CRC, about 1 in 256 of those) sends the command again before anything relies on it.
+- **Nothing unsendable is built**: a target or argument that is not an int32, or a line that
+  would be too long, is refused with ValueError on the caller's thread before it is queued; the
+  link thread never drops a port (and so never resets an Uno) over a line it built itself.
 - **Connecting** (:meth:`Link._connect`, in named steps): open the port, wait for the banner if the
   board resets when opened (a real Uno), send ``H`` and wait for its answer, check the protocol
-  version and the axes, then start the session (watchdog, report subscription, latest target).
+  version and the axes, establish the positions (below), then start the session (watchdog,
+  report subscription, latest target).  A board that answers in version 1 framing is refused
+  (:class:`VersionMismatch` naming the firmware to flash).
+- **Positions** (the safety rule: motors move only when commanded from a known position): the
+  handshake says the board's boot id and whether its positions are known.  At the first
+  connection, a board whose positions are unknown (it just started) is taken to be at home and
+  declared zero (``Z``), as every run has assumed (``assume_home=False``: send nothing until the
+  positions are set).  After any *reconnect* to a board that reset (positions unknown), the link
+  sends ``A`` with the last positions the board acknowledged at rest (two status or report lines
+  that agree, with no target in flight; the link polls ``?`` for them while it has none) before any
+  target; if it has none (the axes were moving when the link was lost), it sends no target at
+  all until :meth:`Link.home` or :meth:`Link.set_positions`, and :meth:`Link.health` says why.
 - **Reconnect**: a serial exception (port gone) sets the state to ``disconnected``; the thread
   retries opening with a backoff (50 ms doubling to 1 s), handshakes, re-subscribes reports,
   re-sends the watchdog timeout and the latest target, and the state is ``connected`` again.
-  A protocol version mismatch is final: state ``error`` and :class:`VersionMismatch`.
+  A protocol version mismatch is final: state ``error`` and :class:`VersionMismatch`; so is an
+  unexpected error in the link's own code (it stops sending rather than loop reconnecting).
+- **Events**: losses, reconnects, re-subscriptions, board resets, restored positions, homing
+  needed, watchdog and emergency stops are :class:`LinkEvent` s: counted (``losses``, ``resets``,
+  ... in the counters), kept for :meth:`Link.events_since` (the nodes put them on their outputs
+  and status), and logged once each, with the time, on the ``flowgraph.live`` logger (stderr
+  under ``flowgraph run``).
 
 Which device to open is :mod:`.backends`' business (``mock://``, ``sim://``, ports, pyserial
 URLs); sharing one link between the nodes of a process is :mod:`.sharing`'s.  What stands alone
@@ -34,8 +58,13 @@ lines share one lock and one state, and splitting them would only spread that st
 from __future__ import annotations
 
 import collections
+import datetime
+import itertools
+import logging
+import math
 import threading
 import time
+from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any, Callable, Sequence
 
@@ -44,11 +73,116 @@ from .errors import LinkError, VersionMismatch
 from .flow import Pending, SendWindow, check_flow
 from .snapshot import COUNTERS, LatencyStats, LinkSnapshot, latency_stats
 
-__all__ = ["Link", "LinkError", "VersionMismatch", "Pending", "LINK_OPTIONS", "await_handshake"]
+__all__ = ["Link", "LinkError", "VersionMismatch", "Pending", "LinkEvent", "LinkHealth", "LINK_OPTIONS",
+           "EVENT_COUNTERS", "await_handshake", "event_row", "int32_steps"]
 
 #: the options a link can be asked for (and re-configured with, see :meth:`Link.configure`)
 LINK_OPTIONS = ("baudrate", "flow", "ack_timeout", "retries", "wait_banner", "banner_timeout", "handshake_timeout",
-                "keepalive", "read_timeout", "write_timeout")
+                "keepalive", "read_timeout", "write_timeout", "assume_home")
+
+#: counters of the link's own events, beside :data:`~flowgraph_nodes.live.snapshot.COUNTERS`
+EVENT_COUNTERS = ("losses", "resets", "restores", "resubscriptions", "homing_required", "echo_mismatches",
+                  "legacy_lines", "link_events")
+
+#: the commands whose ``ok`` echoes their arguments (``T`` echoes the targets it took, checked on its own)
+ECHOED = frozenset("RWLA")
+
+#: how often the link asks ``?`` while it knows no rest positions (seconds)
+REST_POLL = 0.05
+
+log = logging.getLogger("flowgraph.live")
+
+
+@dataclass(frozen=True)
+class LinkEvent:
+    """One thing that happened to a link: ``lost``, ``reconnected``, ``resubscribed``, ``board_reset``,
+    ``homed``, ``homing_required``, ``echo_mismatch``, ``watchdog``, ``estop`` or ``failed`` (for good).
+
+    ``index`` counts the link's events from 0; ``time`` is host Unix time; ``level`` is
+    ``"warning"`` for what someone should look at (a loss, a reset, motion stopped), else ``"info"``.
+
+    >>> LinkEvent(0, 0.0, "lost", "write failed", "warning").text.endswith("lost: write failed")
+    True
+    """
+
+    index: int
+    time: float
+    name: str
+    detail: str
+    level: str = "info"
+
+    @property
+    def stamp(self) -> str:
+        """The time as ``YYYY-MM-DD HH:MM:SS.mmm`` (local)."""
+        return datetime.datetime.fromtimestamp(self.time).isoformat(sep=" ", timespec="milliseconds")
+
+    @property
+    def text(self) -> str:
+        return f"{self.stamp} {self.name}: {self.detail}"
+
+
+def event_row(events: Sequence[LinkEvent], count: int) -> dict[str, Any]:
+    """``{time, events, event}`` for a log: when the latest of ``events`` happened, how many so far, what.
+
+    >>> event_row([], 0)
+    {'time': '', 'events': 0, 'event': ''}
+    >>> event_row([LinkEvent(4, 0.0, "lost", "write failed")], 5)["event"]
+    'lost: write failed'
+    """
+    return {"time": events[-1].stamp if events else "", "events": count,
+            "event": "\n".join(f"{e.name}: {e.detail}" for e in events)}
+
+
+@dataclass(frozen=True)
+class LinkHealth:
+    """Whether a link can drive its board now, and why not (from :meth:`Link.health`).
+
+    ``healthy`` means connected, no fatal error, positions known and the latest target not
+    refused; ``problem`` says what is wrong ("" when healthy).
+    """
+
+    healthy: bool
+    problem: str
+    state: str
+    #: the board's positions are established (homed, restored or set): targets go out
+    positions_known: bool
+    #: the boot id of the board this session talks to (None before the first handshake)
+    boot_id: int | None
+    #: the last positions the board acknowledged at rest (what a restore after a reset uses)
+    rest_positions: tuple[int, ...] | None
+    #: the link's events so far, and of them losses and board resets
+    events: int
+    losses: int
+    resets: int
+
+
+def int32_steps(steps: Sequence[Any], what: str = "target") -> tuple[int, ...]:
+    """``steps`` as one int32 per axis, or ValueError saying what is wrong (nothing is sent then).
+
+    >>> int32_steps([1, -2, 3.0])
+    (1, -2, 3)
+    >>> int32_steps([1e20, 0, 0])
+    Traceback (most recent call last):
+    ...
+    ValueError: target axis 0: 1e+20 is outside the protocol's int32 range -2147483648..2147483647
+    """
+    if len(steps) != sp.AXES:
+        raise ValueError(f"a {what} needs {sp.AXES} step counts, got {len(steps)}")
+    out = []
+    for k, s in enumerate(steps):
+        try:
+            f = float(s)
+        except (TypeError, ValueError):
+            raise ValueError(f"{what} axis {k}: {s!r} is not a number") from None
+        if not math.isfinite(f):
+            raise ValueError(f"{what} axis {k}: {s!r} is not finite")
+        if not sp.INT32_MIN <= f <= sp.INT32_MAX:
+            raise ValueError(f"{what} axis {k}: {s!r} is outside the protocol's int32 range "
+                             f"{sp.INT32_MIN}..{sp.INT32_MAX}")
+        if f != int(f):
+            raise ValueError(f"{what} axis {k}: {s!r} is not a whole number of steps")
+        out.append(int(s) if isinstance(s, int) else int(f))
+    return tuple(out)
 
 
 class Link:
@@ -74,14 +208,19 @@ class Link:
     report_ms, watchdog_ms
         Report subscription (0: none) and watchdog timeout sent after every handshake.
     keepalive
-        Send a ping when the host has written nothing for a quarter of the watchdog timeout.
+        Send a ping when the host has written nothing for a quarter of the watchdog timeout, and
+        poll ``?`` for the rest positions while none are known (off: the host stays silent, and
+        the board's watchdog sees it).
+    assume_home
+        At the first connection, take a board whose positions are unknown to be at home (``Z``);
+        False: send no target until :meth:`home` or :meth:`set_positions`.
     """
 
     def __init__(self, locate: Callable[[], str | None] | str, *, name: str = "", board: Any = None,
                  on_close: Callable[[], None] | None = None, baudrate: int = sp.BAUDRATE, flow: str = "count",
                  ack_timeout: float = 0.25, retries: int = 5, wait_banner: bool = False, banner_timeout: float = 2.5,
                  handshake_timeout: float = 2.0, report_ms: int = 0, watchdog_ms: int = 1000, keepalive: bool = True,
-                 read_timeout: float = 0.002, write_timeout: float = 0.5):
+                 read_timeout: float = 0.002, write_timeout: float = 0.5, assume_home: bool = True):
         self._locate = locate if callable(locate) else (lambda: locate)
         self.name = name or (locate if isinstance(locate, str) else "link")
         self._window = SendWindow(check_flow(flow))
@@ -90,6 +229,7 @@ class Link:
         self.wait_banner, self.banner_timeout, self.handshake_timeout = wait_banner, banner_timeout, handshake_timeout
         self.report_ms, self.watchdog_ms, self.keepalive = report_ms, watchdog_ms, keepalive
         self.read_timeout, self.write_timeout = read_timeout, write_timeout
+        self.assume_home = assume_home
         self.board: Any = board
         self._on_close = on_close
         self.lock = threading.RLock()
@@ -99,27 +239,40 @@ class Link:
         self.last_error = ""
         self.board_info: dict[str, Any] = {}
         self.banner: sp.Banner | None = None
-        self.counters = dict.fromkeys(COUNTERS, 0)
+        self.counters = dict.fromkeys(COUNTERS + EVENT_COUNTERS, 0)
         self.latencies: collections.deque[float] = collections.deque(maxlen=1000)
         self.latest_report: sp.Report | None = None
         self.latest_report_time: float | None = None      # host time.time() of receipt
         self.latest_report_mono: float | None = None
         self.latest_status: sp.Status | None = None
-        self.events: collections.deque[tuple[float, str]] = collections.deque(maxlen=100)
+        self.events: collections.deque[LinkEvent] = collections.deque(maxlen=1000)
         self.target: tuple[int, ...] | None = None          # the latest wanted target
         self.acked_target: tuple[int, ...] | None = None    # the last target the board accepted
         self.clamp_mask = 0
         self.target_refused = ""
+        # positions: what the board's handshake and lines say, and what the host may restore
+        self.boot_id: int | None = None
+        self._session_boot: int | None = None   # the boot id of the last session established
+        self._reset_boot: int | None = None     # the boot id whose reset was last counted
+        self.positions_known = False
+        self.rest_positions: tuple[int, ...] | None = None
+        self._rest_candidate: tuple[int, ...] | None = None
+        self._blocked = ""                 # why no target goes out though connected ("" when none)
+        self._echo_misses = 0
         self._target_dirty = False
         self._port: Any = None
         self._lines = sp.LineSplitter()
         self._last_write = 0.0
+        self._last_poll = 0.0
         self._status_waiters: list[threading.Event] = []
         self._connected = threading.Event()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._listeners: list[Callable[[Any], None]] = []
         self._connected_once = False
+        self._lost_at: float | None = None
+        self._attempts = 0
+        self._legacy: list[sp.Message] = []  # version 1 lines seen while connecting
 
     # -- life cycle -------------------------------------------------------------------------------
     def start(self) -> "Link":
@@ -149,6 +302,8 @@ class Link:
             self._thread.join(timeout=3.0)
         self._thread = None
         with self.lock:
+            if self.state != "error":
+                self.state = "closed"       # first: closing is no loss
             self._drop_port("closed")
             self.state = "closed"
         closer, self._on_close = self._on_close, None
@@ -214,13 +369,20 @@ class Link:
 
         Raises
         ------
+        ValueError
+            If the command cannot be sent at all (an argument beyond int32, a line too long):
+            refused here, before anything is queued.
         LinkError
-            If the link is not connected.
+            If the link is not connected, or for a ``T`` while the board's positions are unknown.
         """
+        values = int32_steps(args, f"command {letter}") if letter in ("T", "A") else tuple(int(a) for a in args)
+        sp.command(sp.SEQ_MOD - 1, letter, *values)         # the longest it can be: raises if unsendable
         with self.lock:
             if self.state != "connected":
                 raise LinkError(f"{self.name}: not connected ({self.state}{': ' + self.last_error if self.last_error else ''})")
-            p = Pending(letter, tuple(int(a) for a in args))
+            if letter == "T" and not self.positions_known:
+                raise LinkError(f"{self.name}: no target is sent while the board's positions are unknown: {self._blocked}")
+            p = Pending(letter, values)
             self._submit(p)
             return p
 
@@ -235,15 +397,27 @@ class Link:
         return p.rtt if p.rtt is not None else float("nan")
 
     def set_target(self, steps: Sequence[int]) -> None:
-        """Make ``steps`` the latest target; it is sent as soon as the flow control allows."""
-        target = tuple(int(s) for s in steps)
-        if len(target) != sp.AXES:
-            raise ValueError(f"a target needs {sp.AXES} step counts, got {len(target)}")
+        """Make ``steps`` the latest target; it is sent as soon as the flow control (and the positions) allow.
+
+        Raises
+        ------
+        ValueError
+            If ``steps`` is not one whole, finite int32 per axis; the target in force stays.
+        """
+        target = int32_steps(steps)
         with self.lock:
             self.target = target
             self._target_dirty = True
             if self.state == "connected":
                 self._pump()
+
+    def home(self, timeout: float = 2.0) -> sp.Reply:
+        """Declare the axes' current positions zero (``Z``, at rest only): after homing them by hand."""
+        return self.call("Z", timeout=timeout)
+
+    def set_positions(self, positions: Sequence[int], timeout: float = 2.0) -> sp.Reply:
+        """Tell the board where its axes are (``A``, at rest only), e.g. after measuring them."""
+        return self.call("A", *int32_steps(positions, "position"), timeout=timeout)
 
     @property
     def target_acked(self) -> bool:
@@ -302,6 +476,49 @@ class Link:
                 clamp_mask=self.clamp_mask, target_refused=self.target_refused, report_ms=self.report_ms,
                 watchdog_ms=self.watchdog_ms)
 
+    def health(self) -> LinkHealth:
+        """Whether the link can drive its board now, and why not (see :class:`LinkHealth`)."""
+        with self.lock:
+            if self.fatal is not None:
+                problem = str(self.fatal)
+            elif self.state != "connected":
+                since = f" since {_stamp(time.time() - (time.monotonic() - self._lost_at))}" if self._lost_at else ""
+                problem = (f"{self.name}: {self.state}{since}"
+                           f"{' (' + self.last_error + ')' if self.last_error else ''}")
+            elif not self.positions_known:
+                problem = f"{self.name}: {self._blocked or 'the board positions are unknown'}"
+            elif self.target_refused:
+                problem = f"{self.name}: the board refused the latest target: {self.target_refused}"
+            else:
+                problem = ""
+            c = self.counters
+            return LinkHealth(not problem, problem, self.state, self.positions_known, self.boot_id,
+                              self.rest_positions, c["link_events"], c["losses"], c["resets"])
+
+    def events_since(self, index: int) -> list[LinkEvent]:
+        """The link's events numbered ``index`` and later, oldest first (the last 1000 are kept)."""
+        with self.lock:
+            first = self.events[0].index if self.events else 0      # indices are consecutive
+            return list(itertools.islice(self.events, max(0, index - first), None))
+
+    # -- events (under the lock) -----------------------------------------------------------------
+    def _record(self, name: str, detail: str, level: str = "info") -> LinkEvent:
+        event = LinkEvent(self.counters["link_events"], time.time(), name, detail, level)
+        self.counters["link_events"] += 1
+        self.events.append(event)
+        log.log(logging.WARNING if level == "warning" else logging.INFO, "%s %s: %s: %s",
+                event.stamp, self.name, name, detail)
+        return event
+
+    def _block(self, why: str) -> None:
+        """No target goes out until the positions are set: say why, once."""
+        self.positions_known = False
+        self._target_dirty = self.target is not None
+        if self._blocked != why:
+            self._blocked = why
+            self.counters["homing_required"] += 1
+            self._record("homing_required", why, "warning")
+
     # -- sending (under the lock) -----------------------------------------------------------------
     def _submit(self, p: Pending) -> None:
         self._window.queue.append(p)
@@ -314,13 +531,25 @@ class Link:
         window = self._window
         while window.queue:
             p = window.queue[0]
-            framed = window.frame(p.letter, p.args)
+            try:
+                framed = window.frame(p.letter, p.args)
+            except ValueError as exc:       # unsendable (request() refuses these first): fail it, keep the port
+                window.queue.popleft()
+                self.counters["failed"] += 1
+                p.finish(error=LinkError(f"{self.name}: {p.letter} cannot be sent: {exc}"))
+                continue
             if framed is None:
                 return
             window.queue.popleft()
             self._write_cmd(p, *framed)
-        if self._target_dirty and self.target is not None and self.state == "connected":
-            framed = window.frame("T", self.target)
+        if (self._target_dirty and self.target is not None and self.state == "connected" and self.positions_known
+                and not self._positions_pending()):
+            try:
+                framed = window.frame("T", self.target)
+            except ValueError as exc:       # set_target() refuses these first
+                self._target_dirty = False
+                self.target_refused = f"cannot be sent: {exc}"
+                return
             if framed is None:
                 return
             self._target_dirty = False
@@ -329,6 +558,8 @@ class Link:
     def _write_cmd(self, p: Pending, seq: int, data: bytes) -> None:
         self._window.mark_sent(p, seq, data, time.perf_counter())
         self.counters["sent"] += 1
+        if p.letter == "T":                 # the board may move now: its rest positions are no longer known
+            self.rest_positions = self._rest_candidate = None
         self._write_raw(data)
 
     def _write_raw(self, data: bytes) -> None:
@@ -355,6 +586,13 @@ class Link:
         self.counters["retries"] += 1
         self._window.queue.appendleft(p)
 
+    def _positions_pending(self) -> bool:
+        """An ``A`` or ``Z`` not yet answered (and its echo checked): a target waits for it."""
+        return any(q.letter in "AZ" for q in (*self._window.in_flight.values(), *self._window.queue))
+
+    def _t_in_flight(self) -> bool:
+        return any(q.letter == "T" for q in self._window.in_flight.values())
+
     # -- the thread ------------------------------------------------------------------------------
     def _run(self) -> None:
         backoff = 0.05
@@ -364,36 +602,56 @@ class Link:
                     self._connect()
                     backoff = 0.05
                 except VersionMismatch as exc:
-                    with self.lock:
-                        self.fatal = exc
-                        self.last_error = str(exc)
-                        self._drop_port(str(exc))
-                        self.state = "error"
+                    self._fail(exc)
                     return
                 except Exception as exc:   # port absent, open failed, no answer: try again later
                     with self.lock:
                         self._drop_port(f"{type(exc).__name__}: {exc}")
                         self.last_error = f"{type(exc).__name__}: {exc}"
+                        self._attempts += 1
                     self._stop.wait(backoff)
                     backoff = min(backoff * 2, 1.0)
                 continue
+            port = self._port
             try:
                 self._read_once()
                 with self.lock:
                     self._check_timeouts()
                     self._keep_alive()
-            except Exception as exc:   # SerialException / OSError: the port vanished
+                    self._poll_rest()
+            except OSError as exc:   # SerialException (an OSError) and the like: the port vanished
                 with self.lock:
-                    self._drop_port(f"{type(exc).__name__}: {exc}")
+                    if self._port is port:
+                        self._drop_port(f"{type(exc).__name__}: {exc}")
+            except Exception as exc:
+                if self._port is not port:      # the port was closed under the read by another thread
+                    continue
+                # a bug in the link's own code: stop driving the board rather than reconnect (and reset it) in a loop
+                self._fail(LinkError(f"{self.name}: internal error in the link thread, the link is stopped: "
+                                     f"{type(exc).__name__}: {exc}"), exc)
+                return
+
+    def _fail(self, exc: BaseException, cause: BaseException | None = None) -> None:
+        """The link ends for good: state ``error`` with ``exc`` as the fatal error."""
+        if cause is not None:
+            exc.__cause__ = cause
+        with self.lock:
+            self.fatal = exc
+            self.last_error = str(exc)
+            self._drop_port(str(exc))
+            self.state = "error"
+            self._record("failed", str(exc), "warning")
 
     # -- connecting, step by step -----------------------------------------------------------------
     def _connect(self) -> None:
-        """Open, (banner), handshake, check the board, start the session; raises to retry later."""
+        """Open, (banner), handshake, check the board, establish its positions, start the session; raises to retry later."""
         self._open_port()
         if self.wait_banner:
             self._await_banner(self.banner_timeout, fresh=True)
         reply = self._handshake()
-        self._start_session(self._board_info(reply))
+        info = self._board_info(reply)
+        self._establish_positions(info)
+        self._start_session(info)
 
     def _open_port(self) -> None:
         import serial   # pyserial
@@ -405,6 +663,7 @@ class Link:
         with self.lock:
             self._port = port
             self._lines.clear()
+            self._legacy = []
             self.state = "connecting"
 
     def _apply_port_settings(self, port: Any) -> None:
@@ -418,34 +677,56 @@ class Link:
             self._drop_port(f"could not apply the port settings: {exc}")
 
     def _await_banner(self, timeout: float, fresh: bool = False) -> None:
-        """Read until the board's banner arrives (``fresh``: a new one) or ``timeout`` passes."""
+        """Read until the board's banner arrives (``fresh``: a new one) or ``timeout`` passes.
+
+        A version 1 banner ends the wait too (the handshake then refuses that board).
+        """
         if fresh:
             self.banner = None
         deadline = time.monotonic() + timeout
-        while self.banner is None and time.monotonic() < deadline and self._port is not None:
+        while (self.banner is None and not self._legacy_banner() and time.monotonic() < deadline
+               and self._port is not None):
             self._read_once()
 
-    def _handshake(self) -> sp.Reply:
-        """Send ``H <version>`` and wait for its answer (retried on timeouts like any command)."""
+    def _exchange(self, p: Pending, timeout: float, what: str) -> sp.Reply:
+        """Send an internal command while connecting and wait for its answer (retried on timeouts like any)."""
         with self.lock:
-            h = Pending("H", (sp.PROTOCOL_VERSION,), internal=True)
-            self._submit(h)
-        deadline = time.monotonic() + self.handshake_timeout
-        while not h.done.is_set():
+            self._submit(p)
+        deadline = time.monotonic() + timeout
+        while not p.done.is_set():
+            if len(self._legacy) >= 2:      # a version 1 board answers in its framing: it cannot understand us
+                raise self._legacy_refusal()
             if time.monotonic() > deadline or self._stop.is_set():
-                raise LinkError(f"{self.name}: no answer to the handshake within {self.handshake_timeout} s")
+                raise LinkError(f"{self.name}: no answer to {what} within {timeout} s")
             self._read_once()
             with self.lock:
                 self._check_timeouts()
             if self._port is None:
-                raise LinkError(f"{self.name}: port lost during the handshake")
-        if h.error is not None:
-            raise h.error
-        assert h.reply is not None
-        return h.reply
+                raise LinkError(f"{self.name}: port lost during {what}")
+        if p.error is not None:
+            raise p.error
+        assert p.reply is not None
+        return p.reply
+
+    def _handshake(self) -> sp.Reply:
+        """Send ``H <version>`` and wait for its answer."""
+        return self._exchange(Pending("H", (sp.PROTOCOL_VERSION,), internal=True), self.handshake_timeout,
+                              "the handshake")
+
+    def _legacy_banner(self) -> sp.Banner | None:
+        return next((m for m in self._legacy if isinstance(m, sp.Banner)), None)
+
+    def _legacy_refusal(self) -> VersionMismatch:
+        b = self._legacy_banner()
+        board = f"the board ({b.firmware} {b.version})" if b else "the board"
+        return VersionMismatch(
+            f"{self.name}: protocol version mismatch: this host speaks protocol version {sp.PROTOCOL_VERSION}, "
+            f"{board} speaks protocol version {sp.LEGACY_VERSION} (its lines carry XOR checksums); refusing to "
+            f"continue: flash the firmware in {sp.FIRMWARE_DIR} (build it with 'bash firmware/build.sh', flash "
+            f"firmware/build/flowgraph_fw.ino.hex with avrdude as firmware/README.md says)")
 
     def _board_info(self, reply: sp.Reply) -> dict[str, Any]:
-        """The board's answer to ``H`` as firmware, version, protocol and axes; refuses another protocol."""
+        """The board's answer to ``H``: firmware, version, protocol, axes, boot id, positions known; refuses another protocol."""
         if not reply.ok:
             if reply.code == sp.ERR_VERSION:
                 self._await_banner(min(self.banner_timeout, 0.5))      # the banner names the board's version
@@ -454,7 +735,7 @@ class Link:
                           else "the board speaks another protocol version")
                 raise VersionMismatch(f"{self.name}: protocol version mismatch: this host speaks protocol version "
                                       f"{sp.PROTOCOL_VERSION}, {theirs}; refusing to continue (update the firmware "
-                                      f"or the host)")
+                                      f"in {sp.FIRMWARE_DIR} or the host)")
             raise LinkError(f"{self.name}: handshake refused: err {reply.code} ({reply.message})")
         vals = reply.values
         try:
@@ -462,24 +743,97 @@ class Link:
         except (IndexError, ValueError):
             raise LinkError(f"{self.name}: malformed handshake reply {vals!r}") from None
         if proto != sp.PROTOCOL_VERSION:
+            hint = (f"flash the firmware in {sp.FIRMWARE_DIR} (bash firmware/build.sh)" if proto < sp.PROTOCOL_VERSION
+                    else "update the host")
             raise VersionMismatch(f"{self.name}: protocol version mismatch: this host speaks protocol version "
-                                  f"{sp.PROTOCOL_VERSION}, the board ({name} {version}) speaks {proto}; refusing to continue")
+                                  f"{sp.PROTOCOL_VERSION}, the board ({name} {version}) speaks {proto}; refusing to "
+                                  f"continue ({hint})")
         if axes != sp.AXES:
             raise VersionMismatch(f"{self.name}: the board has {axes} axes, this host drives {sp.AXES}")
-        return {"firmware": name, "version": version, "protocol": proto, "axes": axes}
+        try:
+            boot, known = int(vals[4]), vals[5] == "1"
+        except (IndexError, ValueError):
+            raise LinkError(f"{self.name}: malformed handshake reply {vals!r} (no boot id and positions flag)") from None
+        return {"firmware": name, "version": version, "protocol": proto, "axes": axes, "boot_id": boot,
+                "positions_known": known}
+
+    def _establish_positions(self, info: dict[str, Any]) -> None:
+        """Before any target: make sure the board's positions are the axes' (see the module docstring)."""
+        boot, known = info["boot_id"], info["positions_known"]
+        first, previous = not self._connected_once, self._session_boot
+        with self.lock:
+            self.boot_id = boot
+            self._blocked = "" if known else self._blocked
+            counted, self._reset_boot = self._reset_boot == boot, boot     # one reset counted once, however many attempts
+        if known:
+            with self.lock:
+                if not first and boot != previous and not counted:
+                    self.counters["resets"] += 1
+                    self._record("board_reset", f"the board restarted (boot id {previous} -> {boot}) and its "
+                                                f"positions were set since (by another host): taken as they are",
+                                 "warning")
+                self.positions_known = True
+            return
+        if first:
+            if self.assume_home:
+                reply = self._exchange(Pending("Z", (), internal=True), self.handshake_timeout,
+                                       "Z (declaring the start home)")
+                with self.lock:
+                    if reply.ok:
+                        self._record("homed", f"the board (boot id {boot}) did not know its positions at the first "
+                                              f"connection: the axes are taken to be at home, declared zero")
+                    else:
+                        self._block(f"the board (boot id {boot}) does not know its positions and refused to declare "
+                                    f"them zero (err {reply.code}: {reply.message}): no target is sent until they "
+                                    f"are homed (Link.home, Z) or set (Link.set_positions, A)")
+            else:
+                with self.lock:
+                    self._block(f"the board (boot id {boot}) does not know its positions: no target is sent until "
+                                f"they are homed (Link.home, Z) or set (Link.set_positions, A)")
+            return
+        # the board reset since the last session: its step counters restarted at 0, the axes did not move
+        with self.lock:
+            if not counted:
+                self.counters["resets"] += 1
+            rest = self.rest_positions
+        reset = f"the board reset (boot id {previous} -> {boot}) and lost its positions"
+        if rest is None:
+            with self.lock:
+                self._record("board_reset", f"{reset}; the axes were not confirmed at rest when the link was "
+                                            f"lost, so there are no positions to restore", "warning")
+                self._block(f"{reset}: no target is sent until the axes are homed (Link.home, Z) or their "
+                            f"positions set (Link.set_positions, A)")
+            return
+        reply = self._exchange(Pending("A", rest, internal=True), self.handshake_timeout, "A (restoring the positions)")
+        with self.lock:
+            if reply.ok:
+                self.counters["restores"] += 1
+                self._record("board_reset", f"{reset}: positions restored to {list(rest)}, the last it acknowledged "
+                                            f"at rest, before any target", "warning")
+            else:
+                self._record("board_reset", f"{reset}; restoring them was refused: err {reply.code} "
+                                            f"({reply.message})", "warning")
+                self._block(f"{reset} and refused their restoring (err {reply.code}): no target is sent until the "
+                            f"axes are homed (Link.home, Z) or their positions set (Link.set_positions, A)")
 
     def _start_session(self, board_info: dict[str, Any]) -> None:
         """Connected: send the watchdog timeout, the report subscription and the latest target."""
         with self.lock:
             self.board_info = board_info
-            if self._connected_once:
+            reconnect = self._connected_once
+            if reconnect:
                 self.counters["reconnects"] += 1
+                down = f" after {time.monotonic() - self._lost_at:.1f} s" if self._lost_at is not None else ""
+                self._record("reconnected", f"reconnected{down} ({self._attempts + 1} attempt"
+                                            f"{'s' if self._attempts else ''}), board boot id {board_info['boot_id']}")
             self._connected_once = True
+            self._session_boot = board_info["boot_id"]
+            self._lost_at, self._attempts = None, 0
             self.state = "connected"
             self.last_error = ""
             self._submit(Pending("W", (self.watchdog_ms,), internal=True))
             if self.report_ms:
-                self._submit(Pending("R", (self.report_ms,), internal=True))
+                self._submit(Pending("R", (self.report_ms,), internal=True, note="resubscribe" if reconnect else ""))
             if self.target is not None:
                 self._target_dirty = True
             self._pump()
@@ -494,6 +848,10 @@ class Link:
                 port.close()
             except Exception:  # closing a vanished port may fail too; it is gone either way
                 pass
+            if self.state == "connected":
+                self.counters["losses"] += 1
+                self._lost_at = time.monotonic()
+                self._record("lost", f"link lost: {why}", "warning")
             if self.state not in ("error", "closed"):
                 self.state = "disconnected"
             self.last_error = why
@@ -527,6 +885,7 @@ class Link:
                 msg = sp.parse_line(line)
             except sp.ChecksumError:
                 self.counters["checksum_errors"] += 1
+                self._legacy_line(line)
                 return
             except sp.ProtocolError:
                 self.counters["malformed"] += 1
@@ -538,27 +897,62 @@ class Link:
                 self.latest_report_time = time.time()
                 self.latest_report_mono = time.monotonic()
                 self.counters["reports"] += 1
+                self._observe(msg.positions, msg.flags)
             elif isinstance(msg, sp.Status):
                 self.latest_status = msg
                 waiters, self._status_waiters = self._status_waiters, []
                 for ev in waiters:
                     ev.set()
+                self._observe(msg.positions, msg.flags)
             elif isinstance(msg, sp.Event):
                 self._event(msg)
             elif isinstance(msg, sp.Banner):
                 self.banner = msg
+                if self.state == "connected" and msg.boot_id != self.boot_id:
+                    # the board restarted under an open port: a new session (and a positions check) is needed
+                    self._drop_port(f"the board reset (banner of boot id {msg.boot_id})")
         for fn in self._listeners:
             try:
                 fn(msg)
             except Exception:  # a listener's bug must not kill the reader thread
                 pass
 
+    def _legacy_line(self, line: bytes) -> None:
+        """A line failing the CRC that is a valid version 1 line: a version 1 board (refused while connecting)."""
+        try:
+            msg = sp.parse_line(line, sp.LEGACY_VERSION)
+        except sp.ProtocolError:
+            return
+        self.counters["legacy_lines"] += 1
+        if self.state == "connecting":
+            self._legacy.append(msg)
+
+    def _observe(self, positions: tuple[int, ...], flags: int) -> None:
+        """A report or status line: track the rest positions, notice a board that lost its positions."""
+        if self.state != "connected":
+            return
+        if not flags & sp.FLAG_POSITIONS_KNOWN:
+            if self.positions_known:
+                self._drop_port("the board reports its positions unknown (it reset)")
+            return
+        if flags & sp.FLAG_MOVING:
+            self.rest_positions = self._rest_candidate = None
+        elif not self._t_in_flight():
+            # at rest with every target answered: two lines that agree are the board's acknowledged positions
+            if positions == self._rest_candidate:
+                self.rest_positions = positions
+            else:
+                self.rest_positions, self._rest_candidate = None, positions
+
     def _event(self, msg: sp.Event) -> None:
         self.counters["events"] += 1
         if msg.name in ("watchdog", "estop"):
             self.counters[msg.name] += 1
-        self.events.append((time.time(), msg.name))
-        if msg.name == "watchdog" and self.target is not None and self.state == "connected":
+        what = {"watchdog": "the board's watchdog stopped the axes (no byte from the host in time)",
+                "estop": "emergency stop: the axes stopped at once (latched until X)"}.get(msg.name, "a board event")
+        self._record(msg.name, what, "warning")
+        if (msg.name == "watchdog" and self.target is not None and self.state == "connected"
+                and self.positions_known):
             self._target_dirty = True      # resume: the board held where it stopped
             self._pump()
 
@@ -584,22 +978,66 @@ class Link:
             if p.letter == "T":
                 self.target_refused = f"err {r.code}: {r.message}"
             p.finish(reply=r)
+            if p.letter == "T" and r.code == sp.ERR_POSITIONS_UNKNOWN:
+                # the board reset unnoticed (its banner lost): a new session checks the positions
+                self._drop_port("the board refused a target: its positions are unknown (it reset)")
+                return
         self._pump()
 
     def _accepted(self, p: Pending, r: sp.Reply, now: float) -> None:
+        if p.letter in ECHOED and r.values != tuple(str(a) for a in p.args):
+            # the board executed another command than sent (a line that lost a byte passed the CRC), or
+            # its answer changed on the way: send it again (what it set is replaced by the right one)
+            self.counters["echo_mismatches"] += 1
+            self._record("echo_mismatch", f"sent {p.letter} {list(p.args)}, the board acknowledged "
+                                          f"{p.letter} {list(r.values)}: sent again", "warning")
+            self._retry(p, "echo mismatch")
+            return
         self.counters["acked"] += 1
         p.rtt = now - p.sent_at
         self.latencies.append(p.rtt)
         if p.letter == "T":
-            self.acked_target = p.args
-            try:
-                self.clamp_mask = int(r.values[0]) if r.values else 0
-            except ValueError:
-                self.clamp_mask = 0
-            if self.clamp_mask:
-                self.counters["clamped"] += 1
-            self.target_refused = ""
+            self._target_accepted(p, r)
+        elif p.letter in ("Z", "A"):
+            # the board's positions are set, at rest: they are known, and what a later restore uses
+            known = tuple(p.args) if p.letter == "A" else (0,) * sp.AXES
+            self.positions_known = True
+            self._blocked = ""
+            self.rest_positions = self._rest_candidate = known
+            if self.target is not None:
+                self._target_dirty = True
+        elif p.letter == "R" and p.note == "resubscribe" and self.report_ms:
+            self.counters["resubscriptions"] += 1
+            self._record("resubscribed", f"reports every {self.report_ms} ms again")
         p.finish(reply=r)
+
+    def _target_accepted(self, p: Pending, r: sp.Reply) -> None:
+        """A ``T`` answered ``ok <seq> <mask> <t0> <t1> <t2>``: check the echo, note the clamping."""
+        try:
+            mask = int(r.values[0]) if r.values else 0
+            echo = tuple(int(v) for v in r.values[1:1 + sp.AXES])
+        except ValueError:
+            mask, echo = 0, ()
+        if len(echo) == sp.AXES and any(e != a if not mask >> k & 1 else e == a
+                                        for k, (e, a) in enumerate(zip(echo, p.args))):
+            # the board took another target than sent (or says so): a line changed past the CRC
+            self.counters["echo_mismatches"] += 1
+            self._echo_misses += 1
+            self._record("echo_mismatch", f"sent the target {list(p.args)}, the board acknowledged {list(echo)}"
+                                          f"{': sent again' if self._echo_misses <= 3 else ''}", "warning")
+            if self._echo_misses > 3:
+                self._window.queue.appendleft(Pending("S", (), internal=True))
+                self._block(f"the board acknowledged other targets than sent {self._echo_misses} times in a row: "
+                            f"stopped; check the wiring")
+            elif p.args == self.target:
+                self._target_dirty = True
+            return
+        self._echo_misses = 0
+        self.acked_target = p.args
+        self.clamp_mask = mask
+        if self.clamp_mask:
+            self.counters["clamped"] += 1
+        self.target_refused = ""
 
     def _check_timeouts(self) -> None:
         late = self._window.overdue(time.perf_counter(), self.ack_timeout)
@@ -614,9 +1052,22 @@ class Link:
                 and time.monotonic() - self._last_write > self.watchdog_ms / 4000.0):
             self._submit(Pending("P", (), internal=True))
 
+    def _poll_rest(self) -> None:
+        """Ask ``?`` while no rest positions are known, so that a reset finds something to restore."""
+        now = time.monotonic()
+        if (self.keepalive and self.state == "connected" and self.positions_known and self.rest_positions is None
+                and now - self._last_poll >= REST_POLL and not self._t_in_flight()
+                and (self.latest_report_mono is None or now - self.latest_report_mono >= REST_POLL)):
+            self._last_poll = now
+            self._write_raw(b"?")
+
 
 def _frozen(mapping: dict[str, Any]) -> MappingProxyType[str, Any]:
     return MappingProxyType(dict(mapping))
+
+
+def _stamp(t: float) -> str:
+    return datetime.datetime.fromtimestamp(t).isoformat(sep=" ", timespec="milliseconds")
 
 
 def await_handshake(link: Link, timeout: float) -> Link:

@@ -9,23 +9,33 @@ IR ray in :mod:`.world` (shared with the emulator's sensor feeder).
 
 Model
 -----
+- **Resets, as an Uno's**: the MCU resets when a host opens the port (an Uno's DTR line pulses
+  RESET), when it is re-plugged (power) and at :meth:`MockBoard.reset`.  A reset loses everything
+  the MCU knew: the session (handshake, reports, watchdog), the travel limits, and the step
+  counters, which restart at 0 with the positions *unknown* (``T`` is refused until ``A`` or
+  ``Z``); the boot id (in the banner and the handshake) changes.  The motors themselves do not
+  move: :attr:`MockBoard.physical_positions` (where the arm is, what the IR sensor sees from)
+  stays, so a test sees a double move as the arm would.  While unplugged the board has no power:
+  nothing moves.
 - **Motors**: three :class:`~flowgraph_nodes.live.motion.Axis`, trapezoidal profiles clamped to
   the travel limits; defaults as in the protocol (-20000..20000 steps, 4000 steps/s, 20000
   steps/s^2).  ``S`` and the watchdog decelerate to rest and hold; ``!`` stops at once and
-  latches until ``X``.
+  latches until ``X``.  Numbers beyond int32 are refused (``err <seq> 3``), as the firmware does.
 - **IR sensor**: the ray of :func:`~flowgraph_nodes.live.world.nearest_obstacle` from the tip
   pose; reported in mm when the hit is within 0.10..0.80 m (the Sharp sensor's range), else 0.
 - **Temperature**: ``temperature`` (degC), or an obstacle's own temperature when the ray hits it
   (a warm target in view).
+- ``protocol_version=1`` plays a board with version 1 firmware (XOR framing, no boot id), for the
+  host's refusal of it.
 
 Fault injection (for tests): ``drop_rate`` / ``corrupt_rate`` (random, per byte received, at most
-one fault per line, which the checksum is sure to catch; a corruption never forges the real-time
-bytes ``!`` and ``?``, whose effect is tested on its own),
+one fault per line; the CRC catches every corrupted byte and all but about 1 in 256 lost ones,
+and the host's check of each target's echo catches what slips through; a corruption never forges
+the real-time bytes ``!`` and ``?``, whose effect is tested on its own),
 :meth:`MockBoard.corrupt_next_commands`, :meth:`MockBoard.corrupt_next_replies`,
 :meth:`MockBoard.send_garbage`, :meth:`MockBoard.unplug` / :meth:`MockBoard.replug` (the pty
 vanishes; a replug creates a new pty at a *new* path, so hosts resolve the path again through
-:attr:`MockBoard.path`; ``None`` while unplugged).  A replug resets the protocol session (banner,
-handshake needed, reports off, watchdog default) but keeps the motor positions.
+:attr:`MockBoard.path`; ``None`` while unplugged), :meth:`MockBoard.reset`.
 """
 from __future__ import annotations
 
@@ -46,9 +56,10 @@ from .motion import Axis
 from .world import Kinematics, Obstacle, default_obstacles, load_obstacle, nearest_obstacle, raycast
 
 # Axis, Kinematics and raycast are the board's parts, importable from here as before
-__all__ = ["MockBoard", "Axis", "Kinematics", "raycast", "main", "FW_VERSION"]
+__all__ = ["MockBoard", "Axis", "Kinematics", "raycast", "main", "FW_VERSION", "FW_VERSION_V1"]
 
-FW_VERSION = "1.0.0-mock"
+FW_VERSION = "2.0.0-mock"
+FW_VERSION_V1 = "1.0.0-mock"     # what a mock of a version 1 board calls itself
 
 
 class MockBoard:
@@ -61,17 +72,18 @@ class MockBoard:
     rate
         Motion updates per second (the thread also wakes on every received byte).
     protocol_version
-        What the board speaks (tests set another value to check the host refuses).
+        What the board speaks (tests set another value to check the host refuses; 1 also frames
+        its lines as version 1 did).
     temperature
         Ambient temperature in degC (what the sensor reports unless a warm obstacle is in view).
     drop_rate, corrupt_rate, seed
-        Random fault injection per received byte.
+        Random fault injection per received byte (the seed also picks the first boot id).
 
     Examples
     --------
     >>> board = MockBoard().start()
-    >>> board.path.startswith("/dev/")
-    True
+    >>> board.path.startswith("/dev/"), board.positions_known
+    (True, False)
     >>> board.stop()
     """
 
@@ -82,12 +94,16 @@ class MockBoard:
         self.obstacles = default_obstacles() if obstacles is None else list(obstacles)
         self.rate = float(rate)
         self.protocol_version = int(protocol_version)
+        # a version 1 board frames with XOR; any other (2, or a future one) with the CRC
+        self.framing = sp.LEGACY_VERSION if self.protocol_version == sp.LEGACY_VERSION else sp.PROTOCOL_VERSION
         self.temperature = float(temperature)
         self.drop_rate, self.corrupt_rate = float(drop_rate), float(corrupt_rate)
         self.rng = random.Random(seed)
         self.kin = kinematics or Kinematics()
         self.min_range, self.max_range = min_range, max_range
         self.axes = [Axis() for _ in range(sp.AXES)]
+        # where the motors physically are, minus the MCU's step counters: a reset zeroes the counters, not the arm
+        self.origin = [0.0] * sp.AXES
         self.lock = threading.RLock()
         self.path: str | None = None
         self._master: int | None = None
@@ -98,10 +114,14 @@ class MockBoard:
         self._corrupt_rx = 0
         self._corrupt_tx = 0
         self._rx_faulted = False
+        self._rx_bad = False
+        self.powered = True
+        self.boot_id = self.rng.randrange(1 << 16)
+        self.resets = 0
         self.received: list[tuple[int, str, tuple[int, ...]]] = []   # every executed command
         self.events: list[str] = []
         self.counters = {"lines": 0, "checksum_errors": 0, "errors": 0, "dropped_bytes": 0}
-        self._reset_session()
+        self._mcu_reset(count=False)
 
     # -- life cycle -------------------------------------------------------------------------------
     def start(self) -> "MockBoard":
@@ -123,17 +143,25 @@ class MockBoard:
             self._close_pty()
 
     def unplug(self) -> None:
-        """The port vanishes (as a USB unplug): the pty is closed, :attr:`path` becomes None."""
+        """The port vanishes and the board loses power (a USB unplug): :attr:`path` becomes None, nothing moves."""
         with self.lock:
             self._close_pty()
+            self.powered = False
 
     def replug(self) -> str:
-        """The port comes back at a new pty path (returned); the protocol session restarts."""
+        """Power and port come back at a new pty path (returned); the MCU starts afresh (a reset)."""
         with self.lock:
             self._close_pty()
-            self._reset_session()
+            self.powered = True
+            self._mcu_reset()
             self._open_pty()
             return self.path or ""
+
+    def reset(self) -> None:
+        """Reset the MCU now (as its reset button does): positions unknown, a new boot id, a banner."""
+        with self.lock:
+            self._mcu_reset()
+            self._banner()
 
     def _open_pty(self) -> None:
         master, slave = os.openpty()
@@ -143,13 +171,14 @@ class MockBoard:
         self.path = os.ttyname(slave)
         self._rx = bytearray()
         self._overflow = False
+        self._rx_bad = False
         self._mark_speed()
         self._banner_due = math.inf
         self._banner()
 
     # A host opening the port reconfigures the tty (pyserial sets the speed, then flushes its input):
-    # the mock watches for that, as a real Uno resets when the port opens, and prints its banner
-    # shortly after (after the flush).  Only the banner: the session is kept.
+    # the mock watches for that and resets then, as a real Uno does when the port opens, and prints
+    # its banner shortly after (after the flush).
     _MARK = termios.B9600
 
     def _mark_speed(self) -> None:
@@ -168,7 +197,12 @@ class MockBoard:
         return False
 
     def _banner(self) -> None:
-        self._write(sp.frame(f"# {sp.FIRMWARE_NAME} {FW_VERSION} {self.protocol_version} {sp.AXES}"))
+        if self.framing == sp.LEGACY_VERSION:
+            self._write(sp.frame(f"# {sp.FIRMWARE_NAME} {FW_VERSION_V1} {self.protocol_version} {sp.AXES}",
+                                 sp.LEGACY_VERSION))
+        else:
+            self._write(self._frame(f"# {sp.FIRMWARE_NAME} {FW_VERSION} {self.protocol_version} {sp.AXES} "
+                                    f"{self.boot_id}"))
 
     def _close_pty(self) -> None:
         for fd in (self._master, self._slave):
@@ -180,7 +214,15 @@ class MockBoard:
         self._master = self._slave = None
         self.path = None
 
-    def _reset_session(self) -> None:
+    def _mcu_reset(self, count: bool = True) -> None:
+        """What an Uno's reset does: fresh firmware state, counters at 0, positions unknown; the arm stays."""
+        for k, a in enumerate(self.axes):
+            self.origin[k] += a.pos
+        self.axes = [Axis() for _ in range(sp.AXES)]
+        self.positions_known = False
+        self.boot_id = (self.boot_id + 1) & 0xFFFF
+        if count:
+            self.resets += 1
         self.handshaken = False
         self.report_period = 0.0
         self.watchdog_timeout = 1.0
@@ -189,10 +231,6 @@ class MockBoard:
         self.clamped_since_report = False
         self._last_rx = time.monotonic()
         self._next_report = math.inf
-        for a in self.axes:
-            a.target = a.steps
-            a.pos = float(a.steps)
-            a.vel = 0.0
 
     def __enter__(self) -> "MockBoard":
         return self.start()
@@ -219,8 +257,15 @@ class MockBoard:
     # -- state ------------------------------------------------------------------------------------
     @property
     def positions(self) -> list[int]:
+        """The MCU's step counters (what it reports; 0 after a reset)."""
         with self.lock:
             return [a.steps for a in self.axes]
+
+    @property
+    def physical_positions(self) -> list[int]:
+        """Where the motors are, in steps from where they were when the board was made (kept across resets)."""
+        with self.lock:
+            return [int(round(o + a.pos)) for o, a in zip(self.origin, self.axes)]
 
     @property
     def targets(self) -> list[int]:
@@ -235,11 +280,14 @@ class MockBoard:
         f |= sp.FLAG_WATCHDOG if self.watchdog_tripped else 0
         f |= sp.FLAG_ESTOP if self.estop else 0
         f |= sp.FLAG_CLAMPED if self.clamped_since_report else 0
+        if self.framing != sp.LEGACY_VERSION and self.positions_known:
+            f |= sp.FLAG_POSITIONS_KNOWN
         return f
 
     def sense(self) -> tuple[float, float]:
-        """Distance (m, 0 out of range) and temperature (degC) seen from the current pose."""
-        best, temp = nearest_obstacle(self.kin, self.obstacles, [a.pos for a in self.axes])
+        """Distance (m, 0 out of range) and temperature (degC) seen from the current (physical) pose."""
+        pose = [o + a.pos for o, a in zip(self.origin, self.axes)]
+        best, temp = nearest_obstacle(self.kin, self.obstacles, pose)
         in_range = self.min_range <= best <= self.max_range
         temperature = temp if (temp is not None and best <= self.max_range) else self.temperature
         return (best if in_range else 0.0), temperature
@@ -262,7 +310,11 @@ class MockBoard:
                     data = b""
             with self.lock:
                 now = time.monotonic()
+                dt, last = now - last, now
+                if not self.powered:
+                    continue
                 if self._slave is not None and self._host_opened():
+                    self._mcu_reset()            # the port opened: an Uno resets (DTR)
                     self._banner_due = now + 0.02
                 if now >= self._banner_due:
                     self._banner_due = math.inf
@@ -270,7 +322,6 @@ class MockBoard:
                 if data and self._master is not None:
                     self._last_rx = now
                     self._receive(data)
-                dt, last = now - last, now
                 if self.handshaken and self.watchdog_timeout > 0 and not self.watchdog_tripped \
                         and now - self._last_rx > self.watchdog_timeout:
                     self.watchdog_tripped = True
@@ -284,16 +335,19 @@ class MockBoard:
                     self._next_report = max(self._next_report + self.report_period, now)
                     self._report()
 
+    def _frame(self, body: str) -> bytes:
+        return sp.frame(body, self.framing)
+
     def _report(self) -> None:
         dist, temp = self.sense()
         p = [a.steps for a in self.axes]
-        self._write(sp.frame(f"r {self.ms()} {p[0]} {p[1]} {p[2]} {int(round(dist * 1000))} "
-                             f"{int(round(temp * 100))} {self.flags()}"))
+        self._write(self._frame(f"r {self.ms()} {p[0]} {p[1]} {p[2]} {int(round(dist * 1000))} "
+                                f"{int(round(temp * 100))} {self.flags()}"))
         self.clamped_since_report = False
 
     def _emit_event(self, name: str) -> None:
         self.events.append(name)
-        self._write(sp.frame(f"e {name}"))
+        self._write(self._frame(f"e {name}"))
 
     def _write(self, data: bytes, raw: bool = False) -> None:
         if self._master is None:
@@ -308,8 +362,8 @@ class MockBoard:
 
     def _receive(self, data: bytes) -> None:
         for b in data:
-            # at most one random fault per line: the XOR checksum detects any single dropped or
-            # corrupted byte, two can cancel (its documented limit, firmware/PROTOCOL.md)
+            # at most one random fault per line: the CRC catches any corrupted byte and all but
+            # about 1 in 256 dropped ones (firmware/PROTOCOL.md, "Framing")
             if b == 0x0A:
                 self._rx_faulted = False
             elif self._rx_faulted:
@@ -328,7 +382,7 @@ class MockBoard:
             if b == 0x3F:                       # '?': immediate status
                 p = [a.steps for a in self.axes]
                 t = [a.target for a in self.axes]
-                self._write(sp.frame(f"s {self.ms()} {p[0]} {p[1]} {p[2]} {t[0]} {t[1]} {t[2]} {self.flags()}"))
+                self._write(self._frame(f"s {self.ms()} {p[0]} {p[1]} {p[2]} {t[0]} {t[1]} {t[2]} {self.flags()}"))
                 continue
             if b == 0x21:                       # '!': emergency stop, no deceleration, latched
                 self.estop = True
@@ -339,14 +393,19 @@ class MockBoard:
                 self._emit_event("estop")
                 continue
             if b == 0x0A:
-                line, overflow = bytes(self._rx), self._overflow
+                line, overflow, bad = bytes(self._rx), self._overflow, self._rx_bad
                 self._rx.clear()
-                self._overflow = False
-                if line or overflow:
-                    self._line(line, overflow)
+                self._overflow = self._rx_bad = False
+                if line or overflow or bad:
+                    self._line(line, overflow, bad)
                 continue
-            if not self._rx and not (0x20 < b < 0x7F):
+            if b == 0x0D:
+                continue
+            if not self._rx and not self._overflow and not (0x20 < b < 0x7F):
                 continue                        # noise outside a line
+            if not 0x20 <= b <= 0x7E:
+                self._rx_bad = True             # a NUL (a break) or other byte no line carries: err 1
+                continue
             if len(self._rx) >= sp.MAX_LINE - 1:
                 self._overflow = True
                 if len(self._rx) < 80:          # keep the start, for the seq
@@ -354,7 +413,7 @@ class MockBoard:
                 continue
             self._rx.append(b)
 
-    def _line(self, line: bytes, overflow: bool) -> None:
+    def _line(self, line: bytes, overflow: bool, bad: bool = False) -> None:
         self.counters["lines"] += 1
         if self._corrupt_rx > 0 and line:
             self._corrupt_rx -= 1
@@ -362,29 +421,44 @@ class MockBoard:
         try:
             if overflow:
                 raise sp.CommandError(sp.ERR_TOO_LONG, sp._seq_of(line.decode("latin-1")))
-            seq, letter, args = sp.parse_command(line)
+            if bad:
+                raise sp.CommandError(sp.ERR_CHECKSUM, sp._seq_of(line.decode("latin-1")))
+            seq, letter, args = sp.parse_command(line, self.framing)
             values = self._execute(seq, letter, args)
         except sp.CommandError as exc:
             self.counters["errors"] += 1
             if exc.code == sp.ERR_CHECKSUM:
                 self.counters["checksum_errors"] += 1
-            self._write(sp.err_line(exc.seq, exc.code))
+            # a version 1 host's handshake is answered in its own framing: it then reports the mismatch
+            self._write(sp.err_line(exc.seq, exc.code, sp.LEGACY_VERSION if exc.legacy else self.framing))
             return
         self.received.append((seq, letter, args))
-        self._write(sp.ok_line(seq, *values))
+        self._write(sp.ok_line(seq, *values, version=self.framing))
+
+    def _echo(self, args: tuple[int, ...]) -> tuple[int, ...]:
+        """What an ``ok`` repeats of its command (version 2: the arguments, so the host can check them)."""
+        return () if self.framing == sp.LEGACY_VERSION else args
 
     def _execute(self, seq: int, letter: str, args: tuple[int, ...]) -> tuple[Any, ...]:
+        legacy = self.framing == sp.LEGACY_VERSION
         if letter == "H":
             if args[0] != self.protocol_version:
                 raise sp.CommandError(sp.ERR_VERSION, seq)
             self.handshaken = True
             self._last_rx = time.monotonic()
-            return (sp.FIRMWARE_NAME, FW_VERSION, self.protocol_version, sp.AXES)
+            if legacy:
+                return (sp.FIRMWARE_NAME, FW_VERSION_V1, self.protocol_version, sp.AXES)
+            return (sp.FIRMWARE_NAME, FW_VERSION, self.protocol_version, sp.AXES, self.boot_id,
+                    int(self.positions_known))
+        if legacy and letter == "A":
+            raise sp.CommandError(sp.ERR_UNKNOWN, seq)
         if not self.handshaken:
             raise sp.CommandError(sp.ERR_NO_HANDSHAKE, seq)
         if letter == "T":
             if self.estop:
                 raise sp.CommandError(sp.ERR_ESTOP, seq)
+            if not legacy and not self.positions_known:
+                raise sp.CommandError(sp.ERR_POSITIONS_UNKNOWN, seq)
             mask = 0
             for k, (a, v) in enumerate(zip(self.axes, args)):
                 a.target, clamped = a.clamp(v)
@@ -392,7 +466,7 @@ class MockBoard:
             if mask:
                 self.clamped_since_report = True
             self.watchdog_tripped = False
-            return (mask,)
+            return (mask,) if legacy else (mask, *(a.target for a in self.axes))
         if letter == "S":
             for a in self.axes:
                 a.target = a.stop_target()
@@ -403,28 +477,33 @@ class MockBoard:
                 raise sp.CommandError(sp.ERR_ARGS, seq)
             self.report_period = ms / 1000.0
             self._next_report = time.monotonic() + self.report_period if ms else math.inf
-            return ()
+            return self._echo(args)
         if letter == "W":
             ms = args[0]
             if ms != 0 and not 50 <= ms <= 60000:
                 raise sp.CommandError(sp.ERR_ARGS, seq)
             self.watchdog_timeout = ms / 1000.0
-            return ()
+            return self._echo(args)
         if letter == "L":
             k, lo, hi, speed, accel = args
-            if not 0 <= k < sp.AXES or lo > hi or speed <= 0 or accel <= 0:
+            if not 0 <= k < sp.AXES or lo > hi or not 1 <= speed <= 10000 or not 1 <= accel <= 1000000:
                 raise sp.CommandError(sp.ERR_ARGS, seq)
             a = self.axes[k]
             a.lo, a.hi, a.max_speed, a.accel = lo, hi, float(speed), float(accel)
-            return ()
-        if letter == "Z":
-            if self.estop:
-                raise sp.CommandError(sp.ERR_ESTOP, seq)
+            a.target, clamped = a.clamp(a.target)
+            if clamped:
+                self.clamped_since_report = True
+            return self._echo(args)
+        if letter in ("Z", "A"):
+            # declaring positions is allowed only at rest, where it moves nothing (as the firmware)
             if any(a.moving for a in self.axes):
-                raise sp.CommandError(sp.ERR_ARGS, seq)
-            for a in self.axes:
-                a.pos, a.target = 0.0, 0
-            return ()
+                raise sp.CommandError(sp.ERR_ARGS if legacy else sp.ERR_MOVING, seq)
+            new = args if letter == "A" else (0,) * sp.AXES
+            for k, (a, p) in enumerate(zip(self.axes, new)):
+                self.origin[k] += a.pos - p
+                a.pos, a.target, a.vel = float(p), int(p), 0.0
+            self.positions_known = True
+            return self._echo(args)
         if letter == "P":
             return ()
         if letter == "X":

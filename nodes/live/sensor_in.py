@@ -3,7 +3,10 @@
 Design: it shares the link of its ``device`` with ``serial.out`` (:mod:`.sharing`; see
 :mod:`.serial_out` for devices), subscribes to reports every ``period_ms`` and expires itself
 every tick to pick up the newest report from the link's snapshot.  Lines with a bad checksum or
-content are counted by the link and dropped; they never reach the graph.
+content are counted by the link and dropped; they never reach the graph.  The link's events (a
+loss, a reconnect, a reset; :mod:`.serial_out` warns of them) are on ``event`` and ``events`` here
+too, so a log of the sensor records them; a link that is not healthy when the graph closes makes
+:meth:`SensorIn.close` fail (``flowgraph run`` exits 1).
 """
 from __future__ import annotations
 
@@ -16,7 +19,8 @@ from flowgraph import Node, Output, Param
 
 from . import sharing
 from .backends import DEVICE_DOC
-from .link import await_handshake
+from .errors import LinkError
+from .link import await_handshake, event_row
 
 __all__ = ["SensorIn"]
 
@@ -38,7 +42,7 @@ class SensorIn(Node):
     distance = Output(type=float, unit="m", doc="IR distance (0: out of range; nan: no report yet)")
     temperature = Output(type=float, unit="degC", doc="temperature channel")
     positions = Output(type="array", unit="steps", doc="motor positions of the three axes (int array)")
-    flags = Output(type=int, doc="1 moving, 2 watchdog tripped, 4 emergency stop, 8 clamped")
+    flags = Output(type=int, doc="1 moving, 2 watchdog tripped, 4 emergency stop, 8 clamped, 16 positions known")
     board_ms = Output(type=int, unit="ms", doc="the board's clock at the report")
     host_time = Output(type=float, unit="s", doc="host time (Unix) when the report arrived")
     age = Output(type=float, unit="s", doc="time since the report arrived")
@@ -46,10 +50,16 @@ class SensorIn(Node):
     reports = Output(type=int, doc="reports received")
     malformed = Output(type=int, doc="lines dropped: bad checksum or bad content")
     state = Output(type=str, doc="link state")
+    events = Output(type=int, doc="link events so far (losses, reconnects, resets, restores, ...)")
+    event = Output(type=str, doc="the link's events since the previous compute, one line each with its time ('' if none)")
+    event_row = Output(type=dict, doc="{time, events, event} of the latest events; changes only when events arrive, "
+                                      "so a core.csv_write wired to it keeps an event log")
 
     def setup(self) -> None:
         self.link = sharing.acquire(self.params["device"], owner=self.id)
         self.link.subscribe(int(self.params["period_ms"]))
+        self._next_event = 0
+        self._row: dict[str, Any] | None = None
         await_handshake(self.link, float(self.params["connect_timeout"]))
 
     def tick(self, dt: float) -> bool:
@@ -61,19 +71,31 @@ class SensorIn(Node):
             raise snap.fatal
         r = snap.latest_report
         malformed = snap.counters["checksum_errors"] + snap.counters["malformed"]
+        events = self.link.events_since(self._next_event)
+        count = snap.counters.get("link_events", 0)
+        if events:
+            self._next_event = events[-1].index + 1
+        if events or self._row is None:
+            self._row = event_row(events, count)
+        link_events = {"events": count, "event": "\n".join(e.text for e in events), "event_row": self._row}
         if r is None:
             return {"distance": math.nan, "temperature": math.nan, "positions": np.zeros(3, dtype=int), "flags": 0,
                     "board_ms": 0, "host_time": math.nan, "age": math.inf, "stale": True, "reports": 0,
-                    "malformed": malformed, "state": snap.state}
+                    "malformed": malformed, "state": snap.state, **link_events}
         age = snap.report_age()
         return {"distance": r.distance_mm / 1000.0, "temperature": r.temperature_centi / 100.0,
                 "positions": np.array(r.positions, dtype=int), "flags": r.flags, "board_ms": r.ms,
                 "host_time": snap.report_time, "age": age, "stale": age > float(self.params["stale_after"]),
-                "reports": snap.counters["reports"], "malformed": malformed, "state": snap.state}
+                "reports": snap.counters["reports"], "malformed": malformed, "state": snap.state, **link_events}
 
     def close(self) -> None:
+        """Release the link; fail (``flowgraph run`` exits 1) if the link ends unhealthy."""
         link = getattr(self, "link", None)
         if link is None:
             return
         self.link = None
+        health = link.health()
         sharing.release(link, owner=self.id)
+        if not health.healthy:
+            raise LinkError(f"the link ended unhealthy: {health.problem} ({health.losses} losses, "
+                            f"{health.resets} board resets, {health.events} link events)")

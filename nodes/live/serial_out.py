@@ -13,6 +13,17 @@ snapshot (:meth:`~flowgraph_nodes.live.link.Link.snapshot`) and methods.
 
 ``serial.out`` sends a ``T`` command only when the target changes; if the link is slower than the
 tick, only the latest target is sent (latest wins).  Its outputs refresh every tick.
+
+Safety (``firmware/PROTOCOL.md``, "Positions"): a target that is not finite or does not fit the
+protocol's int32 is an error on the node and nothing is sent (within int32 the board clamps each
+axis to its travel and ``clamped`` says so, identically on the mock and the firmware).  The link
+sends no target while the board's positions are unknown (after a reset it restores them first);
+``positions_known`` says whether targets go out.  What happens to the link (a loss, a reconnect,
+a board reset, a restore, a watchdog stop) is an *event*: each is a warning on the node (when it
+needs attention), a line on stderr with its time (the ``flowgraph.live`` logger), and the text of
+``event`` for one compute, so a ``core.csv_write`` wired to it records it; ``events`` counts them.
+A link that is not healthy when the graph closes (not connected, positions unknown, the latest
+target refused) makes :meth:`SerialOut.close` fail, which ``flowgraph run`` turns into exit code 1.
 """
 from __future__ import annotations
 
@@ -26,7 +37,7 @@ from . import protocol as sp
 from . import sharing
 from .backends import DEVICE_DOC
 from .errors import LinkError
-from .link import await_handshake
+from .link import LinkEvent, await_handshake, event_row, int32_steps
 
 __all__ = ["SerialOut"]
 
@@ -42,7 +53,10 @@ class SerialOut(Node):
     changes (latest wins when the link is slower than the tick) and acknowledged asynchronously;
     ``acked`` says whether the board has accepted the latest one, ``clamped`` which axes it
     clamped to their travel limits.  ``enable`` false sends a stop (decelerate and hold) once.
-    The link reconnects by itself when the port vanishes and re-sends the latest target.
+    The link reconnects by itself when the port vanishes and re-sends the latest target, once the
+    board's positions are known again (restored after a reset).  A non-finite target, or one
+    beyond int32, is an error on the node: nothing is sent.  ``event`` carries what happened to
+    the link since the previous compute (one line per event, with its time; "" when nothing did).
     """
 
     type_name = "serial.out"
@@ -56,15 +70,25 @@ class SerialOut(Node):
     latency = Output(type=float, unit="s", doc="last acknowledgement round trip")
     latency_median = Output(type=float, unit="s", doc="median acknowledgement round trip")
     counters = Output(type=dict, doc="sent, acked, retries, timeouts, checksum_errors, malformed, reconnects, ...")
-    errors = Output(type=int, doc="retries + timeouts + checksum errors + malformed lines + failed + refused")
+    errors = Output(type=int, doc="retries + timeouts + checksum errors + malformed lines + failed + board refusals "
+                                  "+ link losses + echo mismatches + targets refused on the node")
     clamped = Output(type=list, doc="per axis: the board clamped the last accepted target")
     acked = Output(type=bool, doc="the board accepted the latest target")
     rate = Output(type=float, unit="Hz", doc="acknowledged commands per second (last second)")
+    positions_known = Output(type=bool, doc="the board's positions are established: targets go out")
+    events = Output(type=int, doc="link events so far (losses, reconnects, resets, restores, ...)")
+    event = Output(type=str, doc="the link's events since the previous compute, one line each with its time ('' if none)")
+    event_row = Output(type=dict, doc="{time, events, event} of the latest events; changes only when events arrive, "
+                                      "so a core.csv_write wired to it keeps an event log")
 
     def setup(self) -> None:
         self.link = sharing.acquire(self.params["device"], owner=self.id, **_link_options(self.params))
         self._stopped = False
         self._acks: collections.deque[tuple[float, int]] = collections.deque()
+        self._next_event = 0                  # the first link event this node has not shown
+        self._refused = 0                     # targets refused here, never sent (each counted once)
+        self._last_refused: str | None = None
+        self._row: dict[str, Any] | None = None
         await_handshake(self.link, float(self.params["connect_timeout"]))
         if self.link.snapshot().watchdog_ms != self.params["watchdog_ms"]:
             self.link.set_watchdog(int(self.params["watchdog_ms"]))
@@ -78,7 +102,7 @@ class SerialOut(Node):
         if before.fatal is not None:
             raise before.fatal
         if steps is not None:
-            target = self._target(steps)
+            target = self._target(steps)      # a target that cannot be sent raises here: nothing is sent
             if target is not None and enable:
                 self._stopped = False
                 if target != before.target:
@@ -91,10 +115,34 @@ class SerialOut(Node):
                 pass
         if before.target_refused:
             self.warn(f"the board refused the target: {before.target_refused}")
+        events = self._new_events()
+        health = link.health()
+        if health.state == "connected" and not health.positions_known:
+            self.warn(f"no target is sent: {health.problem}")
         snap = link.snapshot()
+        c = snap.counters
+        errors = snap.errors + c["errors"] + c.get("losses", 0) + c.get("echo_mismatches", 0) + self._refused
         return {"state": snap.state, "latency": snap.latency.last, "latency_median": snap.latency.median,
-                "counters": snap.as_dict(), "errors": snap.errors, "clamped": snap.clamped,
-                "acked": snap.target_acked, "rate": self._ack_rate(snap.taken_at, snap.counters["acked"])}
+                "counters": snap.as_dict(), "errors": errors, "clamped": snap.clamped,
+                "acked": snap.target_acked, "rate": self._ack_rate(snap.taken_at, c["acked"]),
+                "positions_known": health.positions_known, "events": health.events,
+                "event": "\n".join(e.text for e in events), "event_row": self._event_row(events, health.events)}
+
+    def _event_row(self, events: list[LinkEvent], count: int) -> dict[str, Any]:
+        """The CSV row of the latest events (the same object until new ones arrive: no new row)."""
+        if events or self._row is None:
+            self._row = event_row(events, count)
+        return self._row
+
+    def _new_events(self) -> list[LinkEvent]:
+        """The link's events since the previous compute; those that need attention become warnings."""
+        events = self.link.events_since(self._next_event)
+        if events:
+            self._next_event = events[-1].index + 1
+        for e in events:
+            if e.level == "warning":
+                self.warn(e.text)
+        return events
 
     def _ack_rate(self, now: float, acked: int) -> float:
         """Acknowledged commands per second over about the last second."""
@@ -105,6 +153,14 @@ class SerialOut(Node):
         return (acked - a0) / (now - t0) if now > t0 else 0.0
 
     def _target(self, steps: Any) -> tuple[int, ...] | None:
+        """The target as step counts; None (warned) when it is not three numbers.
+
+        Raises
+        ------
+        ValueError
+            For a target that is not finite or beyond int32: an error on the node, nothing sent
+            (the target in force stays).
+        """
         values = steps.tolist() if hasattr(steps, "tolist") else steps
         if not isinstance(values, (list, tuple)) or len(values) != sp.AXES:
             self.warn(f"steps must be {sp.AXES} numbers, got {values!r}")
@@ -114,14 +170,25 @@ class SerialOut(Node):
         except (TypeError, ValueError):
             self.warn(f"steps must be numbers, got {values!r}")
             return None
-        if not all(math.isfinite(v) for v in floats):
-            self.warn(f"steps must be finite, got {values!r}; not sent")
-            return None
-        return tuple(int(round(v)) for v in floats)
+        try:
+            if not all(math.isfinite(v) for v in floats):
+                raise ValueError(f"steps must be finite numbers, got {values!r}")
+            return int32_steps([round(v) for v in floats], "steps")
+        except ValueError as exc:
+            if repr(values) != self._last_refused:     # the same bad input, tick after tick, is one refusal
+                self._last_refused = repr(values)
+                self._refused += 1
+            raise ValueError(f"{exc}; nothing sent (the board keeps its last target; within int32 it clamps "
+                             f"each axis to its travel)") from None
 
     def close(self) -> None:
+        """Release the link; fail (``flowgraph run`` exits 1) if the link ends unhealthy."""
         link = getattr(self, "link", None)
         if link is None:
             return
         self.link = None
+        health = link.health()
         sharing.release(link, owner=self.id)
+        if not health.healthy:
+            raise LinkError(f"the link ended unhealthy: {health.problem} ({health.losses} losses, "
+                            f"{health.resets} board resets, {health.events} link events)")
