@@ -15,7 +15,8 @@ Beside each, the physical limit of 115200 baud 8N1 (11520 bytes/s) for the line 
 a ping round trip cannot be shorter than (command + reply bytes) / 11520 s, and the command rate
 cannot exceed 11520 / (the longer of command and reply) per second (full duplex: each direction
 carries one of them; since protocol version 2 the reply to a ``T`` echoes the targets and is the longer).
-A pty does not pace bytes at the baud rate (the emulator's UART does), so a mock can beat it.
+The emulator's UART paces bytes at the baud rate, and so does the mock board's pty; but the mock
+runs no firmware, so on the mock the figures are printed without a PASS or MISS.
 """
 from __future__ import annotations
 
@@ -49,8 +50,15 @@ def main(argv: list[str] | None = None) -> int:
         why = backends.missing("sim")
         device = "sim" if why is None else "mock"
         if why:
-            print(f"note: the emulated board is not available ({why}); using the mock board, whose pty is not "
-                  f"paced at the baud rate")
+            print(f"note: the emulated board is not available ({why}); using the mock board")
+    # The mock paces its pty at the baud rate but runs no firmware (no parsing, no stepping, no
+    # UART interrupts): it shows what the host and the line allow, not what a board does.
+    measures_board = not device.startswith("mock")
+    if not measures_board:
+        print("the mock board models the line, not the board: figures without a verdict")
+
+    def verdict(ok: bool) -> str:
+        return ("PASS" if ok else "MISS") if measures_board else "no verdict (mock)"
     link = backends.open_link(device, watchdog_ms=1000)
     try:
         if not link.wait_connected(15.0):
@@ -69,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
         ping_floor = ping_bytes / BYTES_PER_S
         print(f"ping round trip ({args.pings} pings, {ping_bytes} bytes per round trip): "
               f"median {median * 1e3:.2f} ms, p99 {p99 * 1e3:.2f} ms; 115200-baud floor {ping_floor * 1e3:.2f} ms "
-              f"-> {'PASS' if median * 1e3 <= TARGET_MEDIAN_MS else 'MISS'} (target median <= {TARGET_MEDIAN_MS:g} ms)")
+              f"-> {verdict(median * 1e3 <= TARGET_MEDIAN_MS)} (target median <= {TARGET_MEDIAN_MS:g} ms)")
 
         # sustained T commands, pipelined under the 64-byte character-counting budget
         before = link.snapshot().counters["acked"]
@@ -95,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"T command rate ({acked} acked in {took:.2f} s, {cmd_bytes}-byte commands, {reply_bytes}-byte replies): "
               f"{rate:.0f} commands/s; "
               f"115200-baud limit {limit:.0f} commands/s "
-              f"-> {'PASS' if rate >= TARGET_RATE else 'MISS'} (target >= {TARGET_RATE:g}/s)")
+              f"-> {verdict(rate >= TARGET_RATE)} (target >= {TARGET_RATE:g}/s)")
         snap = link.snapshot()
         c = snap.counters
         print(f"counters: retries {c['retries']}, timeouts {c['timeouts']}, checksum errors {c['checksum_errors']}, "

@@ -288,9 +288,12 @@ def test_a_restore_whose_echo_differs_is_sent_again_before_any_target(make_link)
         wait_until(lambda: link.state == "disconnected")
         board.replug()
         wait_until(lambda: link.state == "connected" and link.health().positions_known, what="restored")
-        after = [letter + str(args) for _, letter, args in board.received][4:]     # from the second handshake
-        assert after[:3] == ["H(2,)", "A(70, -70, 7)", "A(70, -70, 7)"]            # no target before the second A
-        assert after.index("T(70, -70, 7)") > 2
+
+        def after() -> list[str]:
+            return [letter + str(args) for _, letter, args in board.received][4:]   # from the second handshake
+        wait_until(lambda: "T(70, -70, 7)" in after(), what="the target sent again")   # the line is paced
+        assert after()[:3] == ["H(2,)", "A(70, -70, 7)", "A(70, -70, 7)"]          # no target before the second A
+        assert after().index("T(70, -70, 7)") > 2
         assert link.snapshot().counters["echo_mismatches"] == 1 and board.physical_positions == [70, -70, 7]
     finally:
         board.stop()

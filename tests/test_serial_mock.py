@@ -128,6 +128,31 @@ def test_commands_before_the_handshake_are_refused(board):
         port.close()
 
 
+def test_the_line_is_paced_at_the_baud_rate(board):
+    """A pty moves bytes at memory speed; the mock's line takes 10 bits a byte at 115200 baud each way,
+    so 40 pings sent at once cannot all be answered before their replies' bytes have gone out."""
+    import serial
+    port = serial.serial_for_url(board.path, baudrate=115200, timeout=2.0)
+    try:
+        time.sleep(0.1)
+        port.reset_input_buffer()
+        commands = b"".join(sp.command(k, "P") for k in range(100, 140))
+        replies = b"".join(sp.ok_line(k) for k in range(100, 140))     # no handshake: errs, but as long
+        t0 = time.perf_counter()
+        port.write(commands)
+        got = [port.readline() for _ in range(40)]
+        took = time.perf_counter() - t0
+        assert all(got)
+        assert took >= 0.9 * len(replies) * 10 / 115200     # a lower bound: a slow machine only adds to it
+    finally:
+        port.close()
+
+
+def test_an_unpaced_mock_is_a_choice():
+    with MockBoard(baudrate=0) as fast:
+        assert fast.byte_time == 0.0
+
+
 # -- motion -----------------------------------------------------------------------------------------
 def test_targets_are_reached(board, make_link):
     link = connected(make_link, board)

@@ -25,6 +25,11 @@ Model
   pose; reported in mm when the hit is within 0.10..0.80 m (the Sharp sensor's range), else 0.
 - **Temperature**: ``temperature`` (degC), or an obstacle's own temperature when the ray hits it
   (a warm target in view).
+- **The line**: a pty moves bytes at memory speed, a UART at ``baudrate / 10`` bytes a second
+  (8N1) each way.  Both directions are paced at the rate the mock claims (default 115200 baud:
+  86.8 us a byte; ``baudrate=0``: unpaced): bytes are received when their last one would have
+  arrived and a line leaves when its last byte would have gone, so a benchmark on the mock sees
+  the link's physical limit, not the pty's.
 - ``protocol_version=1`` plays a board with version 1 firmware (XOR framing, no boot id), for the
   host's refusal of it.
 
@@ -49,6 +54,7 @@ import termios
 import threading
 import time
 import tty
+from collections import deque
 from typing import Any
 
 from . import protocol as sp
@@ -90,9 +96,17 @@ class MockBoard:
     def __init__(self, obstacles: list[Obstacle] | None = None, *, rate: float = 1000.0,
                  protocol_version: int = sp.PROTOCOL_VERSION, temperature: float = 22.5,
                  drop_rate: float = 0.0, corrupt_rate: float = 0.0, seed: int | None = None,
-                 kinematics: Kinematics | None = None, min_range: float = 0.10, max_range: float = 0.80):
+                 kinematics: Kinematics | None = None, min_range: float = 0.10, max_range: float = 0.80,
+                 baudrate: int = sp.BAUDRATE):
         self.obstacles = default_obstacles() if obstacles is None else list(obstacles)
         self.rate = float(rate)
+        # A pty moves bytes at memory speed; a UART at baud / 10 bytes a second (8N1) each way.  The
+        # mock paces both directions at the rate it claims (0: unpaced): a line is received when
+        # its last byte would have arrived, and a reply leaves when its last byte would have gone.
+        self.byte_time = 10.0 / baudrate if baudrate else 0.0
+        self._rx_clock = self._tx_clock = 0.0
+        self._rx_due: deque[tuple[float, bytes]] = deque()
+        self._tx_due: deque[tuple[float, bytes]] = deque()
         self.protocol_version = int(protocol_version)
         # a version 1 board frames with XOR; any other (2, or a future one) with the CRC
         self.framing = sp.LEGACY_VERSION if self.protocol_version == sp.LEGACY_VERSION else sp.PROTOCOL_VERSION
@@ -205,6 +219,8 @@ class MockBoard:
                                     f"{self.boot_id}"))
 
     def _close_pty(self) -> None:
+        self._rx_due.clear()                 # bytes on the wire when it is cut are lost
+        self._tx_due.clear()
         for fd in (self._master, self._slave):
             if fd is not None:
                 try:
@@ -216,6 +232,8 @@ class MockBoard:
 
     def _mcu_reset(self, count: bool = True) -> None:
         """What an Uno's reset does: fresh firmware state, counters at 0, positions unknown; the arm stays."""
+        self._rx_due.clear()                 # what was on the wire is lost with the MCU's state
+        self._tx_due.clear()
         for k, a in enumerate(self.axes):
             self.origin[k] += a.pos
         self.axes = [Axis() for _ in range(sp.AXES)]
@@ -299,11 +317,15 @@ class MockBoard:
         while not self._stop.is_set():
             fd = self._master
             data = b""
+            wait = period
+            if self._rx_due or self._tx_due:     # wake for the next paced byte run
+                nxt = min(q[0][0] for q in (self._rx_due, self._tx_due) if q)
+                wait = max(0.0, min(period, nxt - time.monotonic()))
             if fd is None:
-                time.sleep(period)
+                time.sleep(wait)
             else:
                 try:
-                    r, _, _ = select.select([fd], [], [], period)
+                    r, _, _ = select.select([fd], [], [], wait)
                     if r:
                         data = os.read(fd, 4096)
                 except (OSError, ValueError):    # closed under us by unplug()
@@ -316,6 +338,13 @@ class MockBoard:
                 if self._slave is not None and self._host_opened():
                     self._mcu_reset()            # the port opened: an Uno resets (DTR)
                     self._banner_due = now + 0.02
+                self._flush_tx(now)
+                if data and self.byte_time:      # received when its last byte would have arrived
+                    self._rx_clock = max(self._rx_clock, now) + len(data) * self.byte_time
+                    self._rx_due.append((self._rx_clock, data))
+                    data = b""
+                while self._rx_due and self._rx_due[0][0] <= now:
+                    data += self._rx_due.popleft()[1]
                 if now >= self._banner_due:
                     self._banner_due = math.inf
                     self._banner()
@@ -355,6 +384,20 @@ class MockBoard:
         if not raw and self._corrupt_tx > 0:
             self._corrupt_tx -= 1
             data = data[:-3] + (b"00" if data[-3:-1] != b"00" else b"11") + b"\n"
+        if self.byte_time:                   # leaves when its last byte would have been sent
+            now = time.monotonic()
+            self._tx_clock = max(self._tx_clock, now) + len(data) * self.byte_time
+            self._tx_due.append((self._tx_clock, data))
+            return
+        self._send(data)
+
+    def _flush_tx(self, now: float) -> None:
+        while self._tx_due and self._tx_due[0][0] <= now:
+            self._send(self._tx_due.popleft()[1])
+
+    def _send(self, data: bytes) -> None:
+        if self._master is None:
+            return
         try:
             os.write(self._master, data)
         except (BlockingIOError, OSError):   # nobody reading (or the pty is gone): bytes are lost, as on a UART
