@@ -198,9 +198,10 @@ class Format(Node):
 
     def setup(self) -> None:
         self.parts = _parse_template(self.params["template"])
+        self.names = tuple(self.ports(self.params)[0])    # once: compute runs every tick
 
     def compute(self, *values: Any) -> str:
-        named = dict(zip(self.ports(self.params)[0], values))
+        named = dict(zip(self.names, values))
         out = []
         for literal, field, spec, _ in self.parts:
             out.append(literal)

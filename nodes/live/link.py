@@ -241,6 +241,8 @@ class Link:
         self.banner: sp.Banner | None = None
         self.counters = dict.fromkeys(COUNTERS + EVENT_COUNTERS, 0)
         self.latencies: collections.deque[float] = collections.deque(maxlen=1000)
+        self._latency_stats: tuple[int, LatencyStats] = (0, LatencyStats())   # (samples so far, their stats)
+        self._latency_samples = 0
         self.latest_report: sp.Report | None = None
         self.latest_report_time: float | None = None      # host time.time() of receipt
         self.latest_report_mono: float | None = None
@@ -463,13 +465,21 @@ class Link:
         with self.lock:
             return latency_stats(list(self.latencies))
 
+    def _latency(self) -> LatencyStats:
+        """The round trips' statistics, sorted again only when a sample came in (snapshots are per tick)."""
+        count, stats = self._latency_stats
+        if count != self._latency_samples:
+            stats = LatencyStats.of(list(self.latencies))
+            self._latency_stats = (self._latency_samples, stats)
+        return stats
+
     def snapshot(self) -> LinkSnapshot:
         """Everything a reader may want of the link, consistent and immutable (taken under the lock)."""
         with self.lock:
             return LinkSnapshot(
                 name=self.name, state=self.state, last_error=self.last_error, fatal=self.fatal,
                 board_info=_frozen(self.board_info), banner=self.banner, counters=_frozen(self.counters),
-                latency=LatencyStats.of(list(self.latencies)), in_flight=len(self._window.in_flight),
+                latency=self._latency(), in_flight=len(self._window.in_flight),
                 peak_budget=self._window.peak, latest_report=self.latest_report,
                 report_time=self.latest_report_time, report_monotonic=self.latest_report_mono,
                 latest_status=self.latest_status, target=self.target, acked_target=self.acked_target,
@@ -996,6 +1006,7 @@ class Link:
         self.counters["acked"] += 1
         p.rtt = now - p.sent_at
         self.latencies.append(p.rtt)
+        self._latency_samples += 1
         if p.letter == "T":
             self._target_accepted(p, r)
         elif p.letter in ("Z", "A"):
