@@ -9,9 +9,10 @@ written as a generator would, one flow mapping a line.
 Contenders, each in a fresh process, the best of the same number of repeats:
 
 * **baseline**: ``yaml.load(text, Loader=yaml.CSafeLoader)``, libyaml's full load of the same
-  text (its composer keeps line and column marks on every node, as ours must);
-* **flowgraph**: ``flowgraph.load(path)`` (parse, check against the schema, resolve every node
-  and wire, build the scheduler) and the first ``solve()``.
+  text (its composer keeps line and column marks on every node; ours keeps none, and composes
+  them again only when an error needs a place);
+* **flowgraph**: ``import flowgraph``, ``flowgraph.load(path)`` (parse, check against the schema,
+  resolve every node and wire, build the scheduler) and the first ``solve()``.
 
 Printed: seconds, the ratio to the baseline (target: at most 1.5x), and each process's peak
 memory (target: under 500 MB at 100,000 nodes).

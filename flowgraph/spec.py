@@ -163,11 +163,23 @@ def parse_graph(data: Any, source: SourceMap | None = None, path: str | None = N
     errors = schema_errors(data, source)
     if errors:
         raise GraphValidationError(errors)
+    # One Wire per distinct "node.port" text (Wires are frozen): a fan-out file names its source in
+    # every node, and 100,000 equal Wires were 20 MB and a third of this loop's time.
+    wires: dict[str, Wire] = {}
+
+    def wire(value: Any) -> Wire:
+        if isinstance(value, str):
+            found = wires.get(value)
+            if found is None:
+                found = wires[value] = Wire(*parse_wire(value))
+            return found
+        return _wire_from_data(value)
+
     nodes = {}
     for node_id, entry in (data.get("nodes") or {}).items():
         nodes[node_id] = NodeSpec(
             id=node_id, type=entry["type"], params=dict(entry.get("params") or {}),
-            inputs={port: _wire_from_data(w) for port, w in (entry.get("in") or {}).items()},
+            inputs={port: wire(w) for port, w in (entry.get("in") or {}).items()},
             doc=entry.get("doc", "") or "")
     outputs = {name: Wire(*parse_wire(w)) for name, w in (data.get("outputs") or {}).items()}
     run = data.get("run") or {}

@@ -2,7 +2,21 @@
 
 Design
 ------
-Parsing happens in two stages:
+A document takes one of two roads.
+
+**The fast road** (PyYAML built with libyaml, and text without ``&`` and ``!``,
+the same documents the slow road gives libyaml's composer): libyaml's C parser
+hands over its *events* and this module builds the plain values straight from them
+(:func:`_build_fast`), keeping no node tree and no marks at all.  It takes only
+documents of plain data: no alias, no merge key, no duplicate or non-string key,
+no number too long to read, nested less than ``_FAST_DEPTH`` deep, one document,
+no syntax error.  Whatever else it meets, it drops what it built and the document
+takes the slow road, which finds and words the problem; so the fast road never
+decides an outcome or a message, it only skips work.  It reads a big generated
+file nearly three times faster than the slow road, and without its node tree
+(half a gigabyte at 100,000 graph nodes).
+
+**The slow road** (everything else) runs in two stages:
 
 1. **Composition** by PyYAML's safe machinery (:class:`yaml.SafeLoader`'s
    reader, scanner, parser and composer) into a tree of ``yaml.Node`` objects,
@@ -17,6 +31,10 @@ Parsing happens in two stages:
      objects (they stay strings);
    * the place where each alias (``*name``) is *used* is recorded, so the
      location of a value reached through an alias is the alias, not the anchor.
+
+   Documents without ``&`` and ``!`` are composed by libyaml's C composer (same
+   tree, four times faster); any problem it meets is composed again by the
+   Python one, whose messages the errors carry.
 
 2. **Construction** of plain values by this module (PyYAML's constructors are
    not used at all): ``dict`` (string keys only), ``list``, ``str``, ``int``,
@@ -35,9 +53,16 @@ Parsing happens in two stages:
    ones, and earlier merged mappings win over later ones.  Overriding a merged
    key is not a duplicate; writing the same key twice in one mapping is.
 
+Both roads resolve scalars by the same rules: :func:`_plain` applies the slow
+road's resolver patterns in the resolver's order, and the same conversions.
+
 Locations are kept out of the data: the caller gets the plain value and a
 :class:`SourceMap` that answers "where is the value at path ``(nodes, b, in,
-x)``?" and "where is the *key* of that value?" by walking the node tree.
+x)``?" and "where is the *key* of that value?" by walking the node tree.  After
+the fast road the map holds only the text, and has libyaml compose the tree the
+first time a location is asked for, that is when there is an error to place: a
+file without errors never has one, and one with errors is placed by the same tree
+as before.  After the slow road the map holds the tree the data was built from.
 Syntax errors are necessarily reported one at a time (PyYAML stops at the
 first).  All lines and columns are 1-based.
 """
@@ -49,7 +74,16 @@ from typing import Any, NoReturn, Union
 import yaml
 from yaml.composer import ComposerError
 from yaml.error import Mark, MarkedYAMLError
-from yaml.events import AliasEvent, ScalarEvent
+from yaml.events import (
+    AliasEvent,
+    DocumentEndEvent,
+    MappingEndEvent,
+    MappingStartEvent,
+    ScalarEvent,
+    SequenceEndEvent,
+    SequenceStartEvent,
+    StreamEndEvent,
+)
 from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 from yaml.reader import ReaderError
 
@@ -153,7 +187,8 @@ if getattr(yaml, "__with_libyaml__", False):
         Used for documents without anchors or tags (``&`` and ``!`` absent), where it composes the
         same node tree, marks included, four times faster than the pure-Python composer; the
         others take :class:`_Loader`, which records where aliases are used and refuses duplicate
-        anchors with a better message.
+        anchors with a better message.  It also composes, on demand, the tree of a
+        :class:`SourceMap` whose data came by the fast road (:class:`_Locator`).
         """
 
         yaml_implicit_resolvers = _Loader.yaml_implicit_resolvers
@@ -162,8 +197,166 @@ if getattr(yaml, "__with_libyaml__", False):
             _CParser.__init__(self, stream)
             yaml.resolver.BaseResolver.__init__(self)
             self.alias_marks: dict[tuple[int, int], Mark] = {}
+
+    class _Locator(_FastLoader):
+        """:class:`_FastLoader` for a tree that only places values: no tag is resolved.
+
+        Locating reads shapes, keys' text, marks and scalars' text and style, never tags, and
+        PyYAML's resolver (Python, called for every node) is nearly half of the composing time.
+        """
+
+        def resolve(self, kind: Any, value: Any, implicit: Any) -> str:
+            return ""
 else:  # pragma: no cover - PyYAML built without libyaml
+    _CParser = None  # type: ignore[assignment,misc]
     _FastLoader = None  # type: ignore[assignment,misc]
+    _Locator = None  # type: ignore[assignment,misc]
+
+
+# --------------------------------------------------------------------------- #
+# The fast road: libyaml's events to plain values
+# --------------------------------------------------------------------------- #
+
+#: Deeper documents take the slow road, whose recursive construction decides whether they are
+#: too deep (it fails near 500 levels with Python's default recursion limit); graph files are
+#: rarely ten deep.
+_FAST_DEPTH = 100
+
+
+class _SlowRoad(Exception):
+    """Raised by :func:`_plain` and :func:`_build_fast`: the slow road must take this document."""
+
+
+_NOTHING = object()     # no pending key; no document
+
+
+def _int_value(text: str) -> int:
+    if text.startswith(("0o", "0x")):
+        return int(text[2:], 8 if text[1] == "o" else 16)
+    return int(text)
+
+
+def _float_value(text: str) -> float:
+    if text.startswith(("0o", "0x")):
+        return float(int(text[2:], 8 if text[1] == "o" else 16))
+    return float(text.lower().replace(".inf", "inf").replace(".nan", "nan"))
+
+
+def _plain(text: str) -> object:
+    """The value of an untagged plain scalar: what the slow road's resolver and constructor give.
+
+    The resolver tries its patterns in the order they are registered below (null, bool, int,
+    float, merge); a merge key's ``<<`` is the string ``"<<"`` as a value.  Raises
+    :class:`_SlowRoad` for a number Python refuses to read (the slow road words the error).
+    """
+    if _NULL_RE.match(text):
+        return None
+    if _BOOL_RE.match(text):
+        return text.lower() == "true"
+    try:
+        if _INT_RE.match(text):
+            return _int_value(text)
+        if _FLOAT_RE.match(text):
+            return _float_value(text)
+    except ValueError:      # e.g. more digits than int() accepts
+        raise _SlowRoad from None
+    return text
+
+
+def _build_fast(text: str, max_nodes: int) -> object:
+    """The document's plain value built from libyaml's events, ``_NOTHING`` for no document.
+
+    Raises :class:`_SlowRoad` at anything but plain data (see the module's docstring).  One
+    loop over the events with a stack of the open collections, not a recursion, and no marks:
+    this is the load time of big generated files.  Scalars' values are looked up in a table of
+    the text already seen, which reads each distinct scalar once and makes equal keys and values
+    one object (a big file repeats ``type``, ``params``, ``in``, its node types ...).
+
+    Only text without ``&`` and ``!`` comes here, the documents :func:`_compose` gives libyaml
+    too: so the fast road accepts exactly what the slow one does (libyaml takes a tab or a
+    ``?`` in a flow mapping that PyYAML's Python parser refuses), and no event has an anchor
+    or a tag.
+    """
+    if _CParser is None or "&" in text or "!" in text:
+        raise _SlowRoad
+    try:
+        parser = _CParser(text)
+    except UnicodeError:            # text with lone surrogates
+        raise _SlowRoad from None
+    get = parser.get_event
+    scalar, map_start, map_end = ScalarEvent, MappingStartEvent, MappingEndEvent
+    seq_start, seq_end = SequenceStartEvent, SequenceEndEvent
+    try:
+        get()                                            # StreamStartEvent
+        if type(get()) is StreamEndEvent:                # else DocumentStartEvent
+            return _NOTHING
+        top: list[object] = []   # holds the root; ``cur`` is the innermost open collection
+        cur: Any = top
+        in_map = False
+        key: Any = _NOTHING      # in a mapping: its key waiting for a value, or _NOTHING
+        stack: list[Any] = []
+        push, pop = stack.append, stack.pop
+        values: dict[str, object] = {}   # plain scalar's text -> value
+        keys: dict[str, str] = {}        # plain key's text -> key (checked to be a string)
+        count = 0
+        while True:
+            event = get()
+            kind = type(event)
+            if kind is scalar:
+                value = event.value
+                plain = event.implicit[0]        # else quoted, or a block scalar: a string
+                if in_map and key is _NOTHING:
+                    if plain:
+                        found = keys.get(value)
+                        if found is None:
+                            # a merge key, or a key that is no string (1:, true:, null:)
+                            if value == "<<" or type(_plain(value)) is not str:
+                                raise _SlowRoad
+                            found = keys[value] = value
+                        value = found
+                    if value in cur:                     # a duplicate key
+                        raise _SlowRoad
+                    key = value
+                    continue
+                if plain:
+                    found = values.get(value, _NOTHING)
+                    if found is _NOTHING:
+                        found = values[value] = _plain(value)
+                    value = found
+                count += 1
+                if in_map:
+                    cur[key] = value
+                    key = _NOTHING
+                else:
+                    cur.append(value)
+            elif kind is map_start or kind is seq_start:
+                if len(stack) >= _FAST_DEPTH:
+                    raise _SlowRoad
+                new: Any = {} if kind is map_start else []
+                count += 1
+                if in_map:
+                    if key is _NOTHING:                  # a collection used as a key
+                        raise _SlowRoad
+                    cur[key] = new
+                    key = _NOTHING
+                else:
+                    cur.append(new)
+                push(cur)
+                cur, in_map = new, kind is map_start
+            elif kind is map_end or kind is seq_end:
+                cur = pop()
+                in_map = type(cur) is dict
+            elif kind is DocumentEndEvent:
+                break
+            else:                                        # an alias
+                raise _SlowRoad
+        if type(get()) is not StreamEndEvent or count > max_nodes:   # a second document; too big
+            raise _SlowRoad
+        return top[0]
+    except yaml.YAMLError:                               # a syntax error
+        raise _SlowRoad from None
+    finally:
+        parser.dispose()
 
 
 def _compose(text: str, filename: str, fast: bool) -> tuple[Node | None, dict[tuple[int, int], Mark]]:
@@ -216,6 +409,11 @@ class SourceMap:
     Paths are tuples of mapping keys and sequence indices from the root, e.g.
     ``("nodes", "b", "in", "x")``.  A ``SourceMap("f.yaml")`` without a node
     tree is valid too: every location is then ``Location("f.yaml", 0, 0)``.
+
+    With ``compose=True`` (what :func:`parse_yaml` gives after the fast road), the
+    map holds only ``text`` and composes its tree when a location is first asked
+    for: a document of plain data, whose mappings' entries are their keys as
+    written (no merge, no duplicate), indexed on the way down.
     """
 
     def __init__(
@@ -226,12 +424,29 @@ class SourceMap:
         entries: dict[int, _Entries] | None = None,
         alias_marks: dict[tuple[int, int], Mark] | None = None,
         text: str | None = None,
+        compose: bool = False,
     ):
         self.filename = filename
-        self._text = text             # for marks without a buffer (libyaml's)
+        self._text = text             # for marks without a buffer (libyaml's), and to compose
         self._root = root
         self._entries: dict[int, _Entries] = entries if entries is not None else {}
         self._alias_marks = alias_marks if alias_marks is not None else {}
+        self._compose = compose and root is None and text is not None and _Locator is not None
+
+    def _tree(self) -> Node | None:
+        """The root of the node tree; composed now if the map was made with ``compose=True``."""
+        if self._compose:
+            loader = _Locator(self._text)
+            try:
+                root = loader.get_single_node()
+            except (yaml.YAMLError, RecursionError):  # pragma: no cover - the fast road read it
+                root = None
+            finally:
+                loader.dispose()
+            # set before the flag drops: another thread asking meanwhile composes too, never
+            # finds no tree
+            self._root, self._compose = root, False
+        return self._root
 
     def value(self, path: Path) -> Location:
         """Location of the value at ``path``.
@@ -239,9 +454,10 @@ class SourceMap:
         Falls back to the nearest ancestor that exists, then to
         ``Location(filename, 0, 0)``.
         """
-        if self._root is None:
+        root = self._tree()
+        if root is None:
             return Location(self.filename, 0, 0)
-        node, mark = self._root, self._root.start_mark
+        node, mark = root, root.start_mark
         for element in path:
             step = self._child(node, element)
             if step is None:
@@ -256,9 +472,10 @@ class SourceMap:
         key").  Falls back to :meth:`value` when there is no such key (the root,
         a sequence item, or a path that does not exist).
         """
-        if self._root is None or not path:
+        root = self._tree()
+        if root is None or not path:
             return self.value(path)
-        node: Node = self._root
+        node: Node = root
         for element in path[:-1]:
             step = self._child(node, element)
             if step is None:
@@ -277,7 +494,7 @@ class SourceMap:
         at the place of an error inside a formula.
         """
         where = self.value(path)
-        node = self._root
+        node = self._tree()
         for element in path:
             step = self._child(node, element) if node is not None else None
             if step is None:
@@ -304,9 +521,9 @@ class SourceMap:
             if not isinstance(element, str):
                 return None
             entries = self._entries.get(id(node))
-            if entries is None:  # not constructed (should not happen): plain scan
-                entries = {k.value: (k, v, node) for k, v in node.value
-                           if isinstance(k, ScalarNode)}
+            if entries is None:  # a composed tree: plain data, entries as written; once a mapping
+                entries = self._entries[id(node)] = {k.value: (k, v, node) for k, v in node.value
+                                                     if isinstance(k, ScalarNode)}
             found = entries.get(element)
             if found is None:
                 return None
@@ -383,13 +600,9 @@ class _Constructor:
             if tag == _BOOL and _BOOL_RE.match(text):
                 return text.lower() == "true"
             if tag == _INT and _INT_RE.match(text):
-                if text.startswith(("0o", "0x")):
-                    return int(text[2:], 8 if text[1] == "o" else 16)
-                return int(text)
+                return _int_value(text)
             if tag == _FLOAT and (_FLOAT_RE.match(text) or _INT_RE.match(text)):
-                if text.startswith(("0o", "0x")):
-                    return float(int(text[2:], 8 if text[1] == "o" else 16))
-                return float(text.lower().replace(".inf", "inf").replace(".nan", "nan"))
+                return _float_value(text)
         except ValueError as exc:  # e.g. integers longer than Python accepts
             shown = repr(text) if len(text) <= 40 else f"{text[:20]!r}... ({len(text)} characters)"
             why = "more digits than an integer may have here (4300)" if "digits" in str(exc) else str(exc)
@@ -520,6 +733,14 @@ def parse_yaml(
     :class:`GraphValidationError` holding every problem found (a syntax error is
     always reported alone).
     """
+    try:
+        data = _build_fast(text, max_nodes)
+    except _SlowRoad:
+        pass
+    else:
+        if data is _NOTHING:
+            return None, SourceMap(filename)
+        return data, SourceMap(filename, text=text, compose=True)
     root, alias_marks = _compose(text, filename, fast=True)
     if root is None:
         return None, SourceMap(filename)
