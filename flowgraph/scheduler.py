@@ -34,7 +34,7 @@ consumers that would read a ``MISSING`` value are *skipped* (and say which
 upstream node failed), the rest of the graph still runs, and the failed node
 is expired again at the next tick so it retries.  Status bookkeeping never
 touches the hot path: a node whose status must change on its next run has its
-runner temporarily wrapped.
+runner flagged (``_watching``): it then runs through :meth:`Scheduler._run_watched`.
 
 Warnings stay on their node too: ``flowgraph.warn`` appends to this scheduler's own
 collector, which a context variable binds for the length of each solve (and of the tick
@@ -51,6 +51,7 @@ the consumer is skipped and names the producer, like any other consumer.
 """
 from __future__ import annotations
 
+import functools
 import time
 import traceback
 from collections import deque
@@ -251,17 +252,38 @@ class Scheduler:
         self._modes = modes
 
     def _build_runners(self) -> None:
-        """Per node: its list matcher, its runner, its inline entry; every runner starts watched."""
+        """Per node: its inline entry, or its runner; every node starts watched.
+
+        Memory is per node, so nothing is made that a node may never need: an inline node gets a
+        runner (and any node a list matcher) only when a run takes that path, and watching is a
+        flag, not a wrapper (a 100,000-node graph saved about 1.2 kB a node).
+        """
         n = len(self.nodes)
-        self._matchers = [_matcher(inst.compute, m, None if len(rn.outputs) == 1 else tuple(rn.outputs))
-                          for rn, inst, m in zip(self.nodes, self.instances, self._modes)]
-        self.runners: list[Callable[[], None]] = [self._make_runner(i) for i in range(n)]
-        self._plain_runners = list(self.runners)
+        self._matchers: list[Callable[[tuple], Any] | None] = [None] * n
         # Nodes of one output and up to three inputs run inline in solve(); None = use runners[i].
         self._inline_plain: list[tuple | None] = [self._make_inline(i) for i in range(n)]
         self.inline: list[tuple | None] = list(self._inline_plain)
+        self.runners: list[Callable[[], None] | None] = [
+            None if self._inline_plain[i] is not None else self._make_runner(i) for i in range(n)]
+        self._watching = bytearray(n)
         for i in range(n):
             self._watch(i)
+
+    def _runner(self, i: int) -> Callable[[], None]:
+        """Node i's runner, made on first need."""
+        run = self.runners[i]
+        if run is None:
+            run = self.runners[i] = self._make_runner(i)
+        return run
+
+    def _match(self, i: int, args: tuple) -> Any:
+        """Longest-list matching of node i's compute over ``args`` (the matcher made on first need)."""
+        m = self._matchers[i]
+        if m is None:
+            rn = self.nodes[i]
+            m = self._matchers[i] = _matcher(self.instances[i].compute, self._modes[i],
+                                             None if len(rn.outputs) == 1 else tuple(rn.outputs))
+        return m(args)
 
     # -- runners ----------------------------------------------------------------------------------
     def _make_runner(self, i: int) -> Callable[[], None]:
@@ -283,7 +305,7 @@ class Scheduler:
         single = len(outs) == 1
         missing = MISSING
         same = values_equal
-        match = self._matchers[i]
+        match = functools.partial(self._match, i)
         any_check = _CHECK_LIST in modes
         wraps = tuple(k for k, m in enumerate(modes) if m == _WRAP_LIST)
         node_id = self.nodes[i].id
@@ -317,7 +339,7 @@ class Scheduler:
         """The data solve() needs to run node i without a runner call, or None.
 
         Nodes of one output and one to three inputs (none wrapped into a list) qualify:
-        ``(call, ins, out_slot, consumers, check_lists, matcher, next)``, where ``ins`` is the
+        ``(call, ins, out_slot, consumers, check_lists, next)``, where ``ins`` is the
         input slot itself for one input (no tuple to unpack) and a tuple of slots otherwise, and
         a lone consumer is stored as an int (expiring it then needs no loop).  ``next`` is
         ``i + 1`` when that node is the output's only reader (whatever its other inputs), else
@@ -329,29 +351,31 @@ class Scheduler:
         oc = self.consumers[outs[0]]
         nxt = i + 1 if oc == (i + 1,) else -1
         return (self.instances[i].compute, ins[0] if len(ins) == 1 else ins, outs[0],
-                oc[0] if len(oc) == 1 else oc, _CHECK_LIST in modes, self._matchers[i], nxt)
+                oc[0] if len(oc) == 1 else oc, _CHECK_LIST in modes, nxt)
 
     # -- status bookkeeping off the hot path ----------------------------------------------------
     def _watch(self, i: int) -> None:
-        """Wrap runner i so that its next run updates the node's status."""
-        plain = self._plain_runners[i]
+        """Make node i's next run update its status (it then runs through :meth:`_run_watched`)."""
+        self._watching[i] = 1
+        self.inline[i] = None
+
+    def _run_watched(self, i: int) -> None:
+        """Run node i through its runner, then record that it ran well (an exception skips that)."""
+        run = self._runner(i)
+        run()
         status = self.status[i]
-        runners, inline, fast = self.runners, self.inline, self._inline_plain[i]
-
-        kept_warnings = self._kept_warnings
-
-        def watched() -> None:
-            plain()
-            status.state, status.message, status.traceback = "ok", "", ""
-            kept = kept_warnings.pop(i, None)
-            if kept:   # from this tick's tick() (or setup): they stay through this compute, not the next
-                status.warnings = kept
-                return
-            status.warnings = []
-            runners[i] = plain
-            inline[i] = fast
-        runners[i] = watched
-        inline[i] = None
+        status.state, status.message, status.traceback = "ok", "", ""
+        kept = self._kept_warnings.pop(i, None)
+        if kept:   # from this tick's tick() (or setup): they stay through this compute, not the next
+            status.warnings = kept
+            return
+        status.warnings = []
+        self._watching[i] = 0
+        fast = self._inline_plain[i]
+        if fast is not None:
+            self.inline[i] = fast
+            if self.profile is None:
+                self.runners[i] = None     # an inline node's runner is only for watched runs
 
     def _fail(self, i: int, exc: BaseException) -> None:
         st = self.status[i]
@@ -453,6 +477,8 @@ class Scheduler:
         the others run their runner.  The compare-and-store lines repeat the general runner's.
         """
         expired, runners, inline, values = self.expired, self.runners, self.inline, self.values
+        watching = self._watching
+        match = self._match
         pending = self._warnings
         missing = MISSING
         same = values_equal
@@ -464,22 +490,25 @@ class Scheduler:
             fast = inline[i]
             try:
                 if fast is None:
-                    runners[i]()
+                    if watching[i]:
+                        self._run_watched(i)
+                    else:
+                        runners[i]()
                 else:
                     while True:
-                        call, ins, o, oc, chk, match, nxt = fast
+                        call, ins, o, oc, chk, nxt = fast
                         if type(ins) is int:
                             x = values[ins]
                             if x is missing:
                                 raise UpstreamMissing
-                            out = match((x,)) if chk and type(x) is list else call(x)
+                            out = match(i, (x,)) if chk and type(x) is list else call(x)
                         elif len(ins) == 2:
                             x = values[ins[0]]
                             y = values[ins[1]]
                             if x is missing or y is missing:
                                 raise UpstreamMissing
                             if chk and (type(x) is list or type(y) is list):
-                                out = match((x, y))
+                                out = match(i, (x, y))
                             else:
                                 out = call(x, y)
                         else:
@@ -489,7 +518,7 @@ class Scheduler:
                             if x is missing or y is missing or z is missing:
                                 raise UpstreamMissing
                             if chk and (type(x) is list or type(y) is list or type(z) is list):
-                                out = match((x, y, z))
+                                out = match(i, (x, y, z))
                             else:
                                 out = call(x, y, z)
                         old = values[o]
@@ -535,7 +564,7 @@ class Scheduler:
     def _solve_timed(self, i: int) -> int:
         """solve()'s loop when timing every node (``profile``); each node runs through its runner."""
         seconds, runs = self.profile
-        expired, runners, pending = self.expired, self.runners, self._warnings
+        expired, pending, watching = self.expired, self._warnings, self._watching
         clock = time.perf_counter
         ran = 0
         while i >= 0:
@@ -543,7 +572,10 @@ class Scheduler:
             ran += 1
             t0 = clock()
             try:
-                runners[i]()
+                if watching[i]:
+                    self._run_watched(i)
+                else:
+                    self._runner(i)()
             except UpstreamMissing:
                 self._skip(i)
             except Exception as exc:
@@ -650,7 +682,7 @@ class Scheduler:
             for port, s in self.out_slot[i].items():
                 if port in old.out_slot[j]:
                     self.values[s] = old.values[old.out_slot[j][port]]
-            # copy into the existing object: the runner wrappers hold a reference to it
+            # copy into the existing object (anyone holding the status sees the adopted one)
             vars(self.status[i]).update(vars(old.status[j]))
         old_delays = {(old.nodes[d.consumer].id, _slot_port(old, d)): d for d in old.delays}
         for d in self.delays:

@@ -51,13 +51,22 @@ class Expression(Node):
         for name in compiled.variables:
             if name in cls.__dict__ or name == "expr":
                 raise ExpressionError(f"variable name {name!r} is reserved", params["expr"], params["expr"].find(name))
-        inputs = {v: Input(name=v, doc=f"variable {v} of the formula") for v in compiled.variables}
-        return inputs, {"result": Output(name="result", doc="the formula's value")}
+        return {v: _variable_input(v) for v in compiled.variables}, {"result": _RESULT}
 
     def setup(self) -> None:
         # The compiled formula *is* compute: the scheduler calls it directly.
         self.formula = compile_expression(self.params["expr"])
         self.compute = self.formula.fn  # type: ignore[method-assign]
+
+
+# Ports are immutable: generated graphs have thousands of formulas over the same few names, so
+# they share them (a port object and its doc text a node add up at 100,000 nodes).
+_RESULT = Output(name="result", doc="the formula's value")
+
+
+@functools.lru_cache(maxsize=4096)
+def _variable_input(name: str) -> Input:
+    return Input(name=name, doc=f"variable {name} of the formula")
 
 
 @node("core.series", outputs={"result": Output(type=list[float])})
