@@ -693,6 +693,7 @@ def test_console_script_runs_hello(tmp_path):
     assert (p.returncode, p.stdout, p.stderr) == (0, "result = 5.0\ntotal = 5.0\n", "")
 
 
+@pytest.mark.slow
 def test_module_cli_json_and_exit_codes(tmp_path):
     cmd = [sys.executable, "-m", "flowgraph.cli"]
     p = subprocess.run(cmd + ["run", HELLO, "--set", "a.value=3", "--ticks", "10", "--json"],
@@ -812,6 +813,7 @@ def csv_rows(path: Path) -> list[list[str]]:
 
 
 @pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
+@pytest.mark.slow
 def test_watch_json_reload_invalid_file_and_sigint(tmp_path, plugin, running):
     f = Watched(tmp_path / "watched.yaml")
     fname = str(f.path)

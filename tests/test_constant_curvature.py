@@ -238,6 +238,7 @@ def test_nearest_reachable_tip_of_an_inextensible_segment(cc):
     assert near.theta == pytest.approx(1.0, abs=1e-6)
 
 
+@pytest.mark.slow
 def test_nearest_matches_a_dense_scan(cc):
     rng = np.random.default_rng(11)
     p = rng.uniform(-0.3, 0.3, (200, 3))

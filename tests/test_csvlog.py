@@ -318,6 +318,7 @@ def test_a_run_killed_before_its_first_row_leaves_the_old_log_byte_identical(tmp
 
 
 @pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
+@pytest.mark.slow
 def test_a_run_killed_mid_run_leaves_only_whole_lines(tmp_path):
     out = tmp_path / "log.csv"
     f = graph_file(tmp_path, ticking("log.csv", header="[n, twice, third, big]",
@@ -344,6 +345,7 @@ def test_a_run_killed_mid_run_leaves_only_whole_lines(tmp_path):
 
 
 @pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
+@pytest.mark.slow
 def test_watch_reload_with_an_edited_header_keeps_the_live_log(tmp_path):
     """The issue's run, through ``flowgraph run --watch``: the edit moves the rows to log-2.csv."""
     out, beside = tmp_path / "log.csv", tmp_path / "log-2.csv"

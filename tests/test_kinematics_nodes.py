@@ -95,6 +95,7 @@ outputs: {ok: ik.reachable, solves: ik.solves, alpha: ik.alpha, beta: ik.beta, a
     assert sum(solves) < 0.8 * sum(cold)                # a small step from the last solution is cheaper
 
 
+@pytest.mark.slow
 def test_strain_sweep_writes_csv_and_figure(tmp_path):
     g = run(HEAD + """
   sweep:

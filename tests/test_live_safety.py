@@ -341,6 +341,7 @@ def _run_with(tmp_path, device, ticks, meddle):
     return rc, list(csv.DictReader(io.StringIO((tmp_path / "log.csv").read_text())))
 
 
+@pytest.mark.slow
 def test_a_board_lost_for_good_is_reported_and_fails_the_run(tmp_path, capsys):
     rc, rows = _run_with(tmp_path, "mock:cli-lost", 100, lambda board: board.unplug())
     out, err = capsys.readouterr()
@@ -351,6 +352,7 @@ def test_a_board_lost_for_good_is_reported_and_fails_the_run(tmp_path, capsys):
     assert any(r["event"].startswith("lost: ") and re.fullmatch(STAMP, r["time"]) for r in rows)
 
 
+@pytest.mark.slow
 def test_a_board_back_in_time_is_reported_and_the_run_succeeds(tmp_path, capsys):
     def bounce(board):
         board.unplug()
@@ -367,6 +369,7 @@ def test_a_board_back_in_time_is_reported_and_the_run_succeeds(tmp_path, capsys)
     assert "lost: " in events and "board_reset: " in events and "reconnected: " in events
 
 
+@pytest.mark.slow
 def test_a_board_never_reached_fails_the_run(tmp_path, capsys):
     path = tmp_path / "absent.yaml"
     path.write_text(GRAPH.format(device=str(tmp_path / "no-such-port"), ticks=3).replace(
@@ -403,6 +406,7 @@ def test_a_node_whose_close_fails_fails_the_run(tmp_path, capsys):
     assert Path(tmp_path / "g.yaml").exists()
 
 
+@pytest.mark.slow
 def test_an_oversized_target_fails_the_run_without_a_single_reconnect(tmp_path, capsys):
     """The issue's run: [1e20, 1e20, 1e20] into serial.out gave 7 reconnects in 3 s, errors = 0 and exit code 0."""
     path = tmp_path / "huge.yaml"

@@ -52,6 +52,7 @@ def panels(fig):
 # cheap import, no pyplot
 # --------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_importing_the_module_loads_neither_matplotlib_nor_pyplot():
     code = textwrap.dedent("""
         import sys

@@ -412,6 +412,7 @@ def test_bending_changes_the_distance():
     assert b.sense()[0] > 0.30
 
 
+@pytest.mark.slow
 def test_mock_board_cli_prints_its_pty():
     proc = subprocess.Popen([sys.executable, "-c", "import sys; from flowgraph_nodes.live.mockboard import main; "
                              "sys.exit(main(['--rate', '500']))"], cwd=ROOT, stdout=subprocess.PIPE, text=True)

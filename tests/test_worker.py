@@ -1,6 +1,8 @@
 """flowgraph.worker: a function in a fresh interpreter over a pipe, gone when its host is."""
 from __future__ import annotations
 
+import pytest
+
 import subprocess
 import sys
 import textwrap
@@ -25,6 +27,7 @@ def test_the_worker_ends_when_its_pipe_closes():
     assert proc.wait(20) == 0
 
 
+@pytest.mark.slow
 def test_a_script_without_a_main_guard_is_not_run_again_in_the_worker(tmp_path):
     script = tmp_path / "script.py"
     script.write_text(textwrap.dedent("""\
