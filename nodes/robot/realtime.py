@@ -164,6 +164,7 @@ class RealtimeIK(Node):
         self._refiner: PhysicsRefiner | None = None
         self._solver: RobotSolver | None = None     # refine: wait
         self._seen = 0                               # the number of the physics answer last used
+        self._delta: tuple[int, np.ndarray] | None = None   # (answer number, physics - table there)
         self._target: tuple[float, float] | None = None
         self._solves = 0
 
@@ -194,13 +195,20 @@ class RealtimeIK(Node):
         if not math.isfinite(sur.max_error) or sur.max_error > self.params["max_error"]:
             raise ValueError(f"{sur.report()}: worse than max_error {self.params['max_error']:g} deg "
                              f"(more rings or directions, or a smaller max_tilt)")
-        self._robot, self._surrogate, self._seen = robot, sur, 0
+        self._robot, self._surrogate, self._seen, self._delta = robot, sur, 0, None
         tol = math.radians(self.params["angle_tolerance"])
         if self.params["refine"] == "background":
             self._refiner = PhysicsRefiner(robot, tol)
         elif self.params["refine"] == "wait":
             self._solver = RobotSolver(robot)
         return sur
+
+    def _correction(self, number: int, ans: tuple) -> np.ndarray:
+        """The physics answer minus the table at its target, [dL..., strains...]: once per answer, not per tick."""
+        if self._delta is None or self._delta[0] != number:
+            (pa, pb), p_dL, p_strains = ans[0], ans[1], ans[2]
+            self._delta = (number, np.concatenate([p_dL, p_strains]) - self._surrogate.query(pa, pb)[0])
+        return self._delta[1]
 
     def _close_refiner(self) -> None:
         if self._refiner is not None:
@@ -255,9 +263,9 @@ class RealtimeIK(Node):
                     source, bound = "physics", tol
                 elif d < radius:
                     weight = 1.0 - d / radius
-                    there = sur.query(pa, pb)[0]
-                    dL = dL + weight * (p_dL - there[:T])
-                    strains = strains + weight * (p_strains - there[T:])
+                    delta = self._correction(number, ans)
+                    dL = dL + weight * delta[:T]
+                    strains = strains + weight * delta[T:]
                     source = "corrected"
             if source != "physics":
                 self._refiner.ask(target, dL)
