@@ -1027,7 +1027,12 @@ class _Compiler:
         if c.kind == "k":
             k = c.value
             return (lambda: k) if self.nvars == 0 else _const_fn(k)
-        return self.function(c, guard=True)
+        fn = self.function(c, guard=True)
+        if not self.funcs and all(type(k) in _SCALAR for k in self.consts):
+            # pure infix arithmetic over Python scalars: the scheduler may fuse it with its
+            # neighbours into one generated function (flowgraph.fusion); the same text, renamed
+            fn.fusable = (self.text(c), tuple(self.consts))  # type: ignore[attr-defined]
+        return fn
 
 
 # --------------------------------------------------------------------------

@@ -27,7 +27,14 @@ The layout is chosen for the hot path:
   same as the runner's, which a node with a pending status change takes.
   When a node's output has one reader and it is the next node in the order (a
   chain, of any arity, or a run inside a lattice), that node runs straight
-  away instead of being expired and found again.
+  away instead of being expired and found again;
+* a chain of formula nodes whose compute says what it computes as text
+  (``compute.fusable``: pure scalar arithmetic) is a *fused run*: one generated
+  function computes, compares and stores them all, and says how far it got; a
+  node whose inputs are not Python scalars, or whose formula raises, is left to
+  its general path, so lists, skips and errors come out exactly as unfused
+  (:mod:`flowgraph.fusion`).  A run is used only while none of its nodes is
+  watched.
 
 Errors stay on the node that raised them: its outputs become ``MISSING``,
 consumers that would read a ``MISSING`` value are *skipped* (and say which
@@ -54,6 +61,7 @@ from __future__ import annotations
 import functools
 import time
 import traceback
+from array import array
 from collections import deque
 from dataclasses import dataclass, field
 from threading import get_ident
@@ -63,6 +71,8 @@ import numpy as np
 
 from .context import _enter, _new_running, _running
 from .errors import NodeError
+from . import fusion
+from .fusion import MAX_RUN, fusable, fused_run
 from .interrupts import from_user
 from .node import Input
 from .spec import ResolvedNode
@@ -265,9 +275,84 @@ class Scheduler:
         self.inline: list[tuple | None] = list(self._inline_plain)
         self.runners: list[Callable[[], None] | None] = [
             None if self._inline_plain[i] is not None else self._make_runner(i) for i in range(n)]
-        self._watching = bytearray(n)
-        for i in range(n):
-            self._watch(i)
+        # every node starts watched (as _watch(i) for each i): its first run records its status
+        self._watching = bytearray(b"\x01") * n
+        self.inline = [None] * n
+        self._find_runs()
+
+    # -- fused runs (flowgraph.fusion) -------------------------------------------------------
+    def _find_runs(self) -> None:
+        """Chains of fusable formula nodes, each run solved by one generated function.
+
+        ``_runs[r]`` is ``[start, length, function (None until the run is first used), members
+        watched, consumers of the last output]``; a run is used (``fused[start] = r``, and its
+        first node leaves the inline path) only while none of its members is watched, and never
+        while timing nodes (that solve runs every node through its runner).
+        """
+        self._runs: list[list] = []
+        self._run_index: array | None = None     # per position: its run, or -1 (when there are runs)
+        self.fused: dict[int, int] = {}
+        plain = self._inline_plain
+        n = len(plain) if fusion.ENABLED else 0
+        i = 0
+        while i < n:
+            fast = plain[i]
+            if fast is None or fast[5] != i + 1 or fusable(fast[0]) is None:
+                i += 1
+                continue
+            j = i + 1
+            while j < n and j - i < MAX_RUN:
+                f = plain[j]
+                if f is None or fusable(f[0]) is None:
+                    break
+                j += 1
+                if f[5] != j:       # its result has other readers: the run ends with it
+                    break
+            if j - i >= 2:
+                last = plain[j - 1][2]
+                if self._run_index is None:
+                    self._run_index = array("i", [-1]) * n
+                self._run_index[i:j] = array("i", [len(self._runs)]) * (j - i)
+                self._runs.append([i, j - i, None, j - i, self.consumers[last]])
+            i = j
+
+    def _count_watched(self, i: int, change: int) -> None:
+        """Node i started (+1) or stopped (-1) being watched: its run is used only with none watched."""
+        r = self._run_index[i]
+        if r < 0:
+            return
+        run = self._runs[r]
+        run[3] += change
+        start = run[0]
+        if change > 0 and run[3] == 1:
+            self.fused.pop(start, None)
+            self.inline[start] = None if self._watching[start] else self._inline_plain[start]
+        elif change < 0 and run[3] == 0:
+            self.fused[start] = r
+            self.inline[start] = None      # the solve loop reaches it through `fused`
+            if run[2] is None:
+                # made now, in the solve that ran its last watched member (which allocates anyway),
+                # not in the first solve that uses it: that one may be a one-change re-solve
+                self._fused_function(r)
+
+    def _fused_function(self, r: int) -> Callable[[], int]:
+        run = self._runs[r]
+        fn = run[2]
+        if fn is None:
+            start, length = run[0], run[1]
+            members = range(start, start + length)
+            plain = self._inline_plain
+            try:
+                fn = fused_run(self.values, start, [plain[k][:3] for k in members])
+            except Exception:       # the source check refused it (defence in depth): never fuse it
+                fn = None
+            if fn is None:          # not fusable after all: its nodes run one by one, for good
+                run[3] = len(self.nodes) + 1
+                self.fused.pop(start, None)
+                self.inline[start] = None if self._watching[start] else plain[start]
+                return lambda: 0
+            run[2] = fn
+        return fn
 
     def _runner(self, i: int) -> Callable[[], None]:
         """Node i's runner, made on first need."""
@@ -356,7 +441,10 @@ class Scheduler:
     # -- status bookkeeping off the hot path ----------------------------------------------------
     def _watch(self, i: int) -> None:
         """Make node i's next run update its status (it then runs through :meth:`_run_watched`)."""
-        self._watching[i] = 1
+        if not self._watching[i]:
+            self._watching[i] = 1
+            if self._runs:
+                self._count_watched(i, 1)
         self.inline[i] = None
 
     def _run_watched(self, i: int) -> None:
@@ -376,6 +464,8 @@ class Scheduler:
             self.inline[i] = fast
             if self.profile is None:
                 self.runners[i] = None     # an inline node's runner is only for watched runs
+        if self._runs:
+            self._count_watched(i, -1)
 
     def _fail(self, i: int, exc: BaseException) -> None:
         st = self.status[i]
@@ -478,6 +568,7 @@ class Scheduler:
         """
         expired, runners, inline, values = self.expired, self.runners, self.inline, self.values
         watching = self._watching
+        fused, runs = self.fused, self._runs
         match = self._match
         pending = self._warnings
         missing = MISSING
@@ -492,6 +583,28 @@ class Scheduler:
                 if fast is None:
                     if watching[i]:
                         self._run_watched(i)
+                    elif i in fused:
+                        # a fused run (flowgraph.fusion): its return says how far it got
+                        r = fused[i]
+                        k = (runs[r][2] or self._fused_function(r))()
+                        m = runs[r][1]
+                        if k == m:              # all ran, the last result changed
+                            expired[i:i + m] = bytes(m)
+                            ran += m - 1
+                            for j in runs[r][4]:
+                                expired[j] = 1
+                            i += m - 1
+                        elif k < 0:             # node -k-1 ran, unchanged: the change stops
+                            expired[i:i - k] = bytes(-k)
+                            ran -= k + 1
+                            i -= k + 1
+                        elif k:                 # node k must run its general way: the loop finds it
+                            expired[i:i + k] = bytes(k)
+                            ran += k - 1
+                            expired[i + k] = 1
+                            i += k - 1
+                        else:
+                            self._runner(i)()
                     else:
                         runners[i]()
                 else:
