@@ -2,8 +2,11 @@
 
 Deadlines are ``start + k / rate``, never "now + period", so sleeping late in
 one tick does not push every later tick back (no drift).  A tick that runs past
-its deadline is *slow*: it is counted and reported (``on_slow``), and the loop
-does not try to catch up with a burst of ticks; the schedule restarts from now.
+its deadline is *slow*: it is counted and reported (``on_slow``).  Late by less
+than a period (a tick preempted by another thread or process: at 200 Hz a
+period is 5 ms, one switch of the GIL), the next tick starts at once and the
+schedule stands, so the rate holds through jitter; later than that, the loop
+does not try to catch up with a burst of ticks: the schedule restarts from now.
 
 With a rate, each tick's ``dt`` is the nominal period (simulation time advances
 deterministically); without one it is the wall time since the previous tick,
@@ -119,7 +122,8 @@ def run_loop(graph: Any, ticks: int | None = 1, *, rate: float | None = None, dt
                     stats.slow_ticks += 1
                     if on_slow is not None:
                         on_slow(k - 1, took, now - deadline)
-                    anchor, k_anchor = now, k   # restart the schedule: no catch-up burst
+                    if now - deadline > period:
+                        anchor, k_anchor = now, k   # restart the schedule: no catch-up burst
                 elif ticks is None or k < ticks:
                     sleep(deadline - now)
     except KeyboardInterrupt:

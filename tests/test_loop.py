@@ -107,6 +107,18 @@ def test_slow_tick_is_counted_reported_and_the_schedule_restarts_without_burst()
     assert stats.worst_tick == pytest.approx(0.25)
 
 
+def test_a_tick_late_by_less_than_a_period_keeps_the_schedule():
+    # jitter (a preempted tick) must not cost rate: the next tick starts at once, then the
+    # schedule goes on from the start as if nothing happened
+    t = FakeTime()
+    g = FakeGraph(t, [0.02, 0.15, 0.02, 0.02, 0.02])
+    slow: list[int] = []
+    stats = run(t, g, ticks=5, rate=10.0, on_slow=lambda k, took, late: slow.append(k))
+    assert slow == [1] and stats.slow_ticks == 1
+    assert g.starts == pytest.approx([START + x for x in (0.0, 0.1, 0.25, 0.3, 0.4)], abs=1e-9)
+    assert t.sleeps == pytest.approx([0.08, 0.03, 0.08], abs=1e-9)
+
+
 def test_each_slow_tick_is_reported_once_including_the_last():
     t = FakeTime()
     g = FakeGraph(t, [0.2, 0.0, 0.3])
