@@ -22,6 +22,7 @@ import os
 import pickle
 import subprocess
 import sys
+import threading
 from multiprocessing.connection import Connection
 from typing import Any
 
@@ -49,12 +50,21 @@ def start_worker(target: str, *args: Any, nice: int = 0) -> tuple[Connection, su
     return conn, proc
 
 
-def stop_worker(conn: Any, proc: subprocess.Popen, timeout: float = 0.5) -> None:
-    """Ask the worker to end (``None``), wait ``timeout`` s, then terminate it; close the pipe."""
+def stop_worker(conn: Any, proc: subprocess.Popen, timeout: float = 0.5, wait: bool = True) -> None:
+    """Ask the worker to end (``None``), wait ``timeout`` s, then terminate it; close the pipe.
+
+    ``wait=False`` (a caller that must not block, such as a tick dropping work it no longer
+    needs): terminate it at once and reap it from a daemon thread.
+    """
     try:
         conn.send(None)
     except (OSError, EOFError):
         pass
+    if not wait:
+        proc.terminate()
+        conn.close()
+        threading.Thread(target=_reap, args=(proc,), name="flowgraph-worker-reaper", daemon=True).start()
+        return
     try:
         proc.wait(timeout)
     except subprocess.TimeoutExpired:
@@ -65,6 +75,14 @@ def stop_worker(conn: Any, proc: subprocess.Popen, timeout: float = 0.5) -> None
             proc.kill()
             proc.wait()
     conn.close()
+
+
+def _reap(proc: subprocess.Popen) -> None:
+    try:
+        proc.wait(5.0)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
 
 
 class _Duplex:

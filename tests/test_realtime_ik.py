@@ -168,3 +168,40 @@ def test_background_refinement_converges_to_the_physics_when_the_target_holds(ro
         assert g.get("ik.source") in ("surrogate", "corrected", "physics")
     finally:
         g.close()
+
+
+@pytest.mark.slow
+def test_a_new_robot_mid_run_never_stalls_the_tick_and_gets_its_own_table():
+    """A stiffness state changed while running (a pretension slider): the answer comes within the
+    tick from the previous table shifted, the physics takes over, and the new robot's own table is
+    built in the background and used when it comes."""
+    g = realtime_graph("background", 6.0, 4.0, settle=0.2)
+    try:
+        g.solve()
+        assert g.get("ik.pose").robot is g.get("robot.robot")
+        g.set("robot.pretension", 0.013)     # rebuilds the robot node: a new robot value
+        t0 = time.perf_counter()
+        g.solve()
+        took = time.perf_counter() - t0
+        new = g.get("robot.robot")
+        assert took < 1.0, f"the tick waited {took:.2f} s for the new robot"
+        assert g.get("ik.source") in ("shifted", "corrected", "physics")
+        assert any("mid-run" in w for w in g.status("ik").warnings)
+        assert g.get("ik.pose").robot is new
+        # the shifted answer is near the new robot's physics (the pretension moved 3 mm)
+        assert pose_error(new, g.get("ik.dL"), 6.0, 4.0) < 3.0
+        deadline = time.monotonic() + 180
+        ik = g.scheduler.instances[g.scheduler.position["ik"]]
+        while (ik._shift is not None or g.get("ik.source") != "physics") and time.monotonic() < deadline:
+            time.sleep(0.05)
+            g.tick(0.05)
+        assert ik._shift is None, "the new robot's table never came"
+        assert ik._table_robot is new
+        assert g.get("ik.source") == "physics"
+        assert pose_error(new, g.get("ik.dL"), 6.0, 4.0) <= 0.05 + 1e-6
+        assert not any("mid-run" in w for w in g.status("ik").warnings)
+        posed = g.get("ik.pose")
+        geom = posed.flowgraph_preview()
+        assert sum(s["kind"] == "tendon" for s in geom["segments"]) >= new.tendon_count
+    finally:
+        g.close()

@@ -52,7 +52,7 @@ import numpy as np
 from ..solver import Goal, Tendon, flatten_goals
 from ..structure.model import Structure
 
-__all__ = ["TendonRobot", "Pose", "default_tendon_paths", "newell_normal", "pose_angles"]
+__all__ = ["TendonRobot", "Pose", "PosedRobot", "default_tendon_paths", "newell_normal", "pose_angles"]
 
 
 # ---------------------------------------------------------------------------------------- geometry
@@ -372,3 +372,27 @@ class TendonRobot:
 
     def cable_mask(self) -> np.ndarray:
         return np.array([k == "cable" for k in self.structure.kinds])
+
+
+@dataclass(frozen=True, eq=False)
+class PosedRobot:
+    """A robot at one equilibrium, for viewers: its members where that equilibrium puts them, and its
+    tendons along their paths, coloured by strain (``flowgraph studio`` draws it).
+
+    Compared by identity (``eq=False``): a new equilibrium is a new value, an unchanged one the same.
+    """
+
+    robot: TendonRobot
+    points: np.ndarray
+    tendon_strains: np.ndarray | None = None
+
+    def flowgraph_preview(self) -> dict[str, Any]:
+        """The structure's geometry (:meth:`Structure.flowgraph_preview`) plus one segment per tendon
+        span, its value the tendon's strain dL / L."""
+        geom = self.robot.structure.with_positions(self.points).flowgraph_preview()
+        strains = [None] * self.robot.tendon_count if self.tendon_strains is None else \
+            [float(v) if math.isfinite(v) else None for v in np.asarray(self.tendon_strains, float).tolist()]
+        for path, value in zip(self.robot.paths, strains):
+            p = path.tolist()
+            geom["segments"] += [{"a": a, "b": b, "kind": "tendon", "value": value} for a, b in zip(p, p[1:])]
+        return geom

@@ -17,7 +17,15 @@ physics answer there is:
 * none: the surrogate alone (``surrogate``), within its measured error (``error_bound``).
 
 When a physics answer arrives for a target that holds still, ``tick()`` expires the node, so
-the command converges to the physics IK's within one solve.  ``refine: wait`` solves the
+the command converges to the physics IK's within one solve.
+
+A new robot mid-run (a stiffness state changed: ``flowgraph studio``'s pretension slider) must
+not stall the tick on a table of a few hundred solves either: its table comes from the disk
+cache if it is there; else the tick answers from the previous table, its commands shifted by
+the change of the neutral command (``source = shifted``, with a warning), the refiner restarted
+for the new robot corrects it, and the new robot's own table is built in a worker process once
+the robot has held still for ``settle`` seconds (so a dragged slider builds one table, not one
+per value), then used.  ``pose`` is the robot at the latest physics answer, for previews.  ``refine: wait`` solves the
 physics in the tick instead (deterministic, for offline runs and tests); ``off`` never does.
 """
 from __future__ import annotations
@@ -35,10 +43,10 @@ from flowgraph.worker import start_worker, stop_worker
 from ..core.progress import Progress
 from .equilibrium import RobotSolver
 from .ik import inverse
-from .model import TendonRobot
-from .surrogate import IKSurrogate, SurrogateSettings, load_or_build
+from .model import PosedRobot, TendonRobot
+from .surrogate import IKSurrogate, SurrogateSettings, cached, load_or_build
 
-__all__ = ["PhysicsRefiner", "RealtimeIK"]
+__all__ = ["PhysicsRefiner", "RealtimeIK", "TableBuilder"]
 
 
 def _physics_worker(conn: Any, robot: TendonRobot, tolerance: float, max_iterations: int) -> None:
@@ -56,9 +64,10 @@ def _physics_worker(conn: Any, robot: TendonRobot, tolerance: float, max_iterati
         try:
             res = inverse(solver, angles=[math.radians(target[0]), math.radians(target[1])], start=start,
                           angle_tolerance=tolerance, max_iterations=max_iterations)
-            reply = (target, res.dL, res.state.tendon_strains, bool(res.reachable), time.perf_counter() - t0, "")
+            reply = (target, res.dL, res.state.tendon_strains, bool(res.reachable), time.perf_counter() - t0, "",
+                     res.state.points)
         except Exception as exc:             # reported on the node; the worker goes on
-            reply = (target, None, None, False, time.perf_counter() - t0, f"{type(exc).__name__}: {exc}")
+            reply = (target, None, None, False, time.perf_counter() - t0, f"{type(exc).__name__}: {exc}", None)
         try:
             conn.send(reply)
         except (EOFError, OSError):
@@ -79,7 +88,7 @@ class PhysicsRefiner:
                                                  max_iterations, nice=10)
         self._in_flight: tuple[float, float] | None = None
         self._waiting: tuple[tuple[float, float], np.ndarray] | None = None
-        self._answer: tuple[tuple[float, float], np.ndarray, np.ndarray, bool, int] | None = None
+        self._answer: tuple[tuple[float, float], np.ndarray, np.ndarray, bool, int, np.ndarray] | None = None
         self.failure = ""                            # the last solve's exception, if any
         self.solves = 0
         self.busy_seconds = 0.0
@@ -91,22 +100,22 @@ class PhysicsRefiner:
         self._waiting = (target, np.array(start, float))
         self._pump()
 
-    def answer(self) -> tuple[tuple[float, float], np.ndarray, np.ndarray, bool, int] | None:
-        """``(target, dL, tendon strains, reachable, number)`` of the latest physics answer, or None yet."""
+    def answer(self) -> tuple[tuple[float, float], np.ndarray, np.ndarray, bool, int, np.ndarray] | None:
+        """``(target, dL, tendon strains, reachable, number, points)`` of the latest physics answer, or None yet."""
         self._pump()
         return self._answer
 
     def _pump(self) -> None:
         try:
             while self._in_flight is not None and self._conn.poll():
-                target, dL, strains, ok, seconds, failure = self._conn.recv()
+                target, dL, strains, ok, seconds, failure, points = self._conn.recv()
                 self._in_flight = None
                 self.busy_seconds += seconds
                 if failure:
                     self.failure = failure
                 else:
                     self.solves += 1
-                    self._answer = (target, dL, strains, ok, self.solves)
+                    self._answer = (target, dL, strains, ok, self.solves, points)
             if self._in_flight is None and self._waiting is not None:
                 job, self._waiting = self._waiting, None
                 if self._answer is None or self._answer[0] != job[0]:
@@ -115,9 +124,51 @@ class PhysicsRefiner:
         except (EOFError, OSError, BrokenPipeError):
             self.failure = "the physics worker process ended"
 
-    def close(self, timeout: float = 0.5) -> None:
-        """Stop the worker: it ends after the solve in hand, or is terminated after ``timeout`` s."""
-        stop_worker(self._conn, self._process, timeout)
+    def close(self, timeout: float = 0.5, wait: bool = True) -> None:
+        """Stop the worker: it ends after the solve in hand, or is terminated after ``timeout`` s
+        (``wait=False``: terminated now, without blocking)."""
+        stop_worker(self._conn, self._process, timeout, wait)
+
+
+def _table_worker(conn: Any, robot: TendonRobot, settings: SurrogateSettings, cache: bool) -> None:
+    """A table builder's process: the robot's surrogate (stored in the cache), sent as its arrays."""
+    try:
+        sur, _ = load_or_build(robot, settings, None, cache=cache)
+        reply: Any = (sur.samples, sur.dL, sur.strains, sur.reached, sur.max_error, sur.rms_error, sur.key)
+    except Exception as exc:
+        reply = f"{type(exc).__name__}: {exc}"
+    try:
+        conn.send(reply)
+        conn.recv()                          # None, or EOF when the host goes
+    except (EOFError, OSError):
+        return
+
+
+class TableBuilder:
+    """The IK table of a robot met mid-run (a new stiffness state), built in a worker process at a
+    lower priority: polled by the tick, never waited for."""
+
+    def __init__(self, robot: TendonRobot, settings: SurrogateSettings, cache: bool):
+        self.robot, self.settings = robot, settings
+        self._conn, self._process = start_worker(f"{__name__}:_table_worker", robot, settings, cache, nice=10)
+        self.failure = ""
+
+    def result(self) -> IKSurrogate | None:
+        """The table once it is built, else None (``failure`` says if it never will be)."""
+        try:
+            if self.failure or not self._conn.poll():
+                return None
+            reply = self._conn.recv()
+        except (EOFError, OSError):
+            self.failure = "the IK table's worker process ended"
+            return None
+        if isinstance(reply, str):
+            self.failure = reply
+            return None
+        return IKSurrogate(self.settings, *reply)
+
+    def close(self) -> None:
+        stop_worker(self._conn, self._process, wait=False)
 
 
 class RealtimeIK(Node):
@@ -142,6 +193,8 @@ class RealtimeIK(Node):
     refine = Param("background", type=str, choices=("background", "wait", "off"),
                    doc="background: physics in a worker process; wait: in the tick (deterministic); off: never")
     cache = Param(True, type=bool, doc="keep surrogates on disk (by a hash of the robot)")
+    settle = Param(1.0, type=float, unit="s", doc="a robot met mid-run (refine: background) gets its own table "
+                                                   "once it has not changed for this long")
 
     dL = Output(type=np.ndarray, unit="m", doc="tendon commands (from the form-found rest lengths: for actuator.winder)")
     bend = Output(type=np.ndarray, unit="m", doc="dL relative to the stiffness state's neutral command")
@@ -149,11 +202,14 @@ class RealtimeIK(Node):
     target_beta = Output(type=float, unit="deg", doc="the pitch commanded")
     tendon_strains = Output(type=np.ndarray, doc="eps = dL / L of each tendon path at the commanded pose (vs form-found)")
     reachable = Output(type=bool, doc="the target is inside the workspace and the physics reaches it")
-    source = Output(type=str, doc="physics, corrected (surrogate + the nearby physics answer) or surrogate")
+    source = Output(type=str, doc="physics, corrected (surrogate + the nearby physics answer), surrogate, or "
+                                  "shifted (another robot's table, while this one's is built)")
     error_bound = Output(type=float, unit="deg", doc="the pose error to expect: the surrogate's measured one, "
                                                      "or the physics tolerance")
     physics_solves = Output(type=int, doc="physics IK solves so far (worker or tick)")
     report = Output(type=str, doc="the surrogate: samples, measured error")
+    pose = Output(type=PosedRobot, doc="the robot at the latest physics answer (its neutral equilibrium before "
+                                       "the first): for previews")
 
     def setup(self) -> None:
         p = self.params
@@ -167,6 +223,11 @@ class RealtimeIK(Node):
         self._delta: tuple[int, np.ndarray] | None = None   # (answer number, physics - table there)
         self._target: tuple[float, float] | None = None
         self._solves = 0
+        self._table_robot: TendonRobot | None = None     # the robot the surrogate was built for
+        self._shift: np.ndarray | None = None            # added to its dL while that is another robot
+        self._builder: TableBuilder | None = None
+        self._changed_at = 0.0                           # when the robot last changed mid-run
+        self._posed: PosedRobot | None = None
 
     # -- the robot's surrogate and refiner ----------------------------------------------------------
     def _prepare(self, robot: Any) -> IKSurrogate:
@@ -174,6 +235,8 @@ class RealtimeIK(Node):
             raise ValueError(f"input 'robot': expected a robot from kinematics.robot, got {type(robot).__name__}")
         if robot is self._robot and self._surrogate is not None:
             return self._surrogate
+        if self._surrogate is not None and self.params["refine"] == "background":
+            return self._change_robot(robot)
         self._close_refiner()
         bar: Progress | None = None
 
@@ -192,22 +255,69 @@ class RealtimeIK(Node):
             bar.close()
             if not bar.enabled:
                 sys.stderr.write(f"{self.id}: {sur.report()} ({time.perf_counter() - t0:.1f} s)\n")
-        if not math.isfinite(sur.max_error) or sur.max_error > self.params["max_error"]:
-            raise ValueError(f"{sur.report()}: worse than max_error {self.params['max_error']:g} deg "
-                             f"(more rings or directions, or a smaller max_tilt)")
-        self._robot, self._surrogate, self._seen, self._delta = robot, sur, 0, None
-        tol = math.radians(self.params["angle_tolerance"])
+        self._check_table(sur)
+        self._use(robot, sur)
         if self.params["refine"] == "background":
-            self._refiner = PhysicsRefiner(robot, tol)
+            self._start_refiner(robot)
         elif self.params["refine"] == "wait":
             self._solver = RobotSolver(robot)
         return sur
+
+    def _check_table(self, sur: IKSurrogate) -> None:
+        if not math.isfinite(sur.max_error) or sur.max_error > self.params["max_error"]:
+            raise ValueError(f"{sur.report()}: worse than max_error {self.params['max_error']:g} deg "
+                             f"(more rings or directions, or a smaller max_tilt)")
+
+    def _use(self, robot: TendonRobot, sur: IKSurrogate) -> None:
+        """Answer from ``sur``, built for ``robot``, from now on."""
+        self._robot, self._table_robot, self._surrogate, self._shift = robot, robot, sur, None
+        self._delta = None
+        self._close_builder()
+
+    def _start_refiner(self, robot: TendonRobot) -> None:
+        if self._refiner is not None:
+            self._refiner.close(wait=False)     # its solve in hand is for another robot: drop it
+        self._refiner = PhysicsRefiner(robot, math.radians(self.params["angle_tolerance"]))
+        self._seen, self._delta = 0, None
+
+    def _change_robot(self, robot: TendonRobot) -> IKSurrogate:
+        """A new robot mid-run (a stiffness state changed, a slider dragged): the tick must not stall.
+
+        Its table from the disk cache if there is one; else the current table, its commands shifted
+        by the change of the neutral command (the pretension), while the physics refiner (restarted
+        for the new robot) corrects it near the target; the new robot's own table is built in a
+        worker process once the robot has held still for ``settle`` seconds, and used when it comes.
+        """
+        self._start_refiner(robot)
+        self._posed = None
+        found = cached(robot, self.settings) if self.params["cache"] else None
+        if found is not None and math.isfinite(found.max_error) and found.max_error <= self.params["max_error"]:
+            self._use(robot, found)
+            return found
+        self._close_builder()
+        self._robot = robot
+        self._shift = robot.neutral - self._table_robot.neutral
+        self._changed_at = time.monotonic()
+        return self._surrogate
+
+    def _close_builder(self) -> None:
+        if self._builder is not None:
+            self._builder.close()
+            self._builder = None
+
+    def _table(self, alpha: float, beta: float) -> tuple[np.ndarray, bool, bool]:
+        """The surrogate's ``[dL..., strains...]`` at a target, shifted while it is another robot's."""
+        values, inside, reached = self._surrogate.query(alpha, beta)
+        if self._shift is not None:
+            values = values.copy()
+            values[:len(self._shift)] += self._shift
+        return values, inside, reached
 
     def _correction(self, number: int, ans: tuple) -> np.ndarray:
         """The physics answer minus the table at its target, [dL..., strains...]: once per answer, not per tick."""
         if self._delta is None or self._delta[0] != number:
             (pa, pb), p_dL, p_strains = ans[0], ans[1], ans[2]
-            self._delta = (number, np.concatenate([p_dL, p_strains]) - self._surrogate.query(pa, pb)[0])
+            self._delta = (number, np.concatenate([p_dL, p_strains]) - self._table(pa, pb)[0])
         return self._delta[1]
 
     def _close_refiner(self) -> None:
@@ -218,10 +328,22 @@ class RealtimeIK(Node):
 
     def close(self) -> None:
         self._close_refiner()
+        self._close_builder()
 
     # -- every tick --------------------------------------------------------------------------------
     def tick(self, dt: float) -> bool:
-        """Expire when a physics answer arrived that the last output has not used."""
+        """Expire when a physics answer arrived that the last output has not used, or the table of a
+        robot met mid-run (start building it once that robot has held still for ``settle`` s)."""
+        if self._shift is not None:
+            if self._builder is None and time.monotonic() - self._changed_at >= self.params["settle"]:
+                self._builder = TableBuilder(self._robot, self.settings, self.params["cache"])
+            if self._builder is not None:
+                sur = self._builder.result()
+                if sur is not None:
+                    if math.isfinite(sur.max_error) and sur.max_error <= self.params["max_error"]:
+                        self._use(self._robot, sur)
+                        return True
+                    self._builder.failure = f"{sur.report()}: worse than max_error {self.params['max_error']:g} deg"
         ref = self._refiner
         if ref is None:
             return False
@@ -235,7 +357,7 @@ class RealtimeIK(Node):
         a, b = float(alpha), float(beta)
         if not (math.isfinite(a) and math.isfinite(b)):
             raise ValueError(f"input 'alpha'/'beta': target angles must be finite numbers, got ({a}, {b})")
-        values, inside, reached = sur.query(a, b)
+        values, inside, reached = self._table(a, b)
         T = sur.tendons
         dL, strains = values[:T], values[T:]
         r = math.hypot(a, b)
@@ -254,7 +376,9 @@ class RealtimeIK(Node):
                 self.warn(f"physics refinement failed: {self._refiner.failure}")
                 self._refiner.failure = ""
             if ans is not None:
-                (pa, pb), p_dL, p_strains, p_ok, number = ans
+                (pa, pb), p_dL, p_strains, p_ok, number, points = ans
+                if number != self._seen or self._posed is None:
+                    self._posed = PosedRobot(robot, points, p_strains)
                 self._seen = number
                 d = math.hypot(pa - target[0], pb - target[1])
                 radius = sur.settings.max_tilt / sur.settings.rings
@@ -272,6 +396,17 @@ class RealtimeIK(Node):
             self._solves = self._refiner.solves
         dL = np.clip(dL, *robot.travel)
         reachable = bool(inside and reached)
+        if self._shift is not None:
+            building = self._builder is not None and not self._builder.failure
+            self.warn("a new robot (stiffness state) mid-run: answering from the previous one's IK table shifted by "
+                      "the change of its neutral command, corrected by the physics; "
+                      + ("its own table is being built in the background" if building else
+                         f"its own table is built once it holds still for {self.params['settle']:g} s"
+                         if self._builder is None else f"its own table failed: {self._builder.failure}"))
+            source = "shifted" if source == "surrogate" else source
+        if self._posed is None or self._posed.robot is not robot:
+            self._posed = PosedRobot(robot, robot.neutral_points if robot.neutral_points is not None
+                                     else robot.structure.positions)
         if not inside:
             self.warn(f"target tilt {r:.2f} deg is beyond the workspace tabulated (max_tilt {sur.settings.max_tilt:g} "
                       f"deg): commanding its edge")
@@ -279,4 +414,5 @@ class RealtimeIK(Node):
             self.warn(f"target ({a:.2f}, {b:.2f}) deg is beyond the robot's reach: commanding the nearest pose")
         return {"dL": dL, "bend": dL - robot.neutral, "target_alpha": target[0], "target_beta": target[1],
                 "tendon_strains": strains, "reachable": reachable, "source": source,
-                "error_bound": float(bound), "physics_solves": self._solves, "report": sur.report()}
+                "error_bound": float(bound), "physics_solves": self._solves, "report": sur.report(),
+                "pose": self._posed}

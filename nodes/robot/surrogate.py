@@ -40,7 +40,7 @@ from .equilibrium import RobotSolver
 from .ik import inverse
 from .model import TendonRobot
 
-__all__ = ["IKSurrogate", "SurrogateSettings", "build", "load_or_build", "surrogate_key"]
+__all__ = ["IKSurrogate", "SurrogateSettings", "build", "cached", "load_or_build", "surrogate_key"]
 
 _FORMAT = 1   # bump when the file layout or the build changes meaning
 
@@ -206,15 +206,26 @@ def build(robot: TendonRobot, settings: SurrogateSettings = SurrogateSettings(),
     return IKSurrogate(settings, grid, dL, strains, reached, float(e.max()), float(np.sqrt(np.mean(e ** 2))), sur.key)
 
 
+def _cache_path(key: str) -> Path:
+    return cache_dir() / "ik" / f"{key}.npz"
+
+
+def cached(robot: TendonRobot, settings: SurrogateSettings = SurrogateSettings()) -> IKSurrogate | None:
+    """The robot's surrogate from the disk cache, or None (nothing is built)."""
+    key = surrogate_key(robot, settings)
+    path = _cache_path(key)
+    return IKSurrogate.load(path, key, settings) if path.exists() else None
+
+
 def load_or_build(robot: TendonRobot, settings: SurrogateSettings = SurrogateSettings(),
                   progress: Progress | None = None, cache: bool = True) -> tuple[IKSurrogate, bool]:
     """The robot's surrogate from the disk cache, else built (and stored); and whether it was cached."""
-    key = surrogate_key(robot, settings)
-    path = cache_dir() / "ik" / f"{key}.npz"
-    if cache and path.exists():
-        found = IKSurrogate.load(path, key, settings)
+    if cache:
+        found = cached(robot, settings)
         if found is not None:
             return found, True
+    key = surrogate_key(robot, settings)
+    path = _cache_path(key)
     sur = build(robot, settings, progress)
     if cache:
         try:
