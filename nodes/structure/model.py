@@ -265,6 +265,28 @@ class Structure:
     def with_positions(self, positions: np.ndarray) -> "Structure":
         return self.replace(positions=positions)
 
+    def flowgraph_preview(self) -> dict[str, Any]:
+        """The structure as a viewer's geometry (what ``flowgraph studio`` draws), metres.
+
+        Segments carry their member kind and, where the rest length is known, the member's strain
+        (L - L0) / L0 (else None); fixed node indices and plates (node index loops) come along.
+
+        >>> s = Structure(positions=[[0, 0, 0], [0, 0, 1.1]], members=[[0, 1]], kinds=["cable"],
+        ...               rest_lengths=[1.0], fixed=[True, False])
+        >>> g = s.flowgraph_preview()
+        >>> g["segments"], g["fixed"], g["value_name"]
+        ([{'a': 0, 'b': 1, 'kind': 'cable', 'value': 0.1}], [0], 'strain')
+        """
+        strain = self.lengths() / self.rest_lengths - 1.0                 # NaN where L0 is unknown
+        values = [None if not math.isfinite(v) else round(v, 12) for v in strain.tolist()]
+        a, b = self.members[:, 0].tolist(), self.members[:, 1].tolist()
+        return {"points": self.positions.tolist(),
+                "segments": [{"a": i, "b": j, "kind": k, "value": v}
+                             for i, j, k, v in zip(a, b, self.kinds, values)],
+                "fixed": np.flatnonzero(self.fixed).tolist(),
+                "plates": [list(idx) for _, idx in self.plates],
+                "rays": [], "meshes": [], "value_name": "strain", "units": "m"}
+
     def __repr__(self) -> str:
         groups = ", ".join(f"{g} {c}" for g, c in list(self.counts().items())[2:])
         return f"<Structure {self.node_count} nodes, {self.member_count} members ({groups})>"
