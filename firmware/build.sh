@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
 # Build firmware/flowgraph_fw for the Arduino Uno with Debian's arduino-builder.
 # Output: firmware/build/flowgraph_fw.ino.{hex,elf}. Idempotent; fails loudly.
+# build.sh SKETCH.ino OUT_DIR builds another sketch (the tests' version 1 firmware) into OUT_DIR.
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
-sketch="$here/flowgraph_fw/flowgraph_fw.ino"
-out="$here/build"
+sketch="${1:-$here/flowgraph_fw/flowgraph_fw.ino}"
+out="${2:-$here/build}"
 cache="$out/cache"
+name="$(basename "$sketch")"
 
 die() { echo "build.sh: $*" >&2; exit 1; }
 command -v arduino-builder >/dev/null || die "arduino-builder not found (apt-get install arduino-builder arduino-core-avr)"
@@ -30,8 +32,8 @@ arduino-builder -compile \
     -prefs=compiler.cpp.extra_flags=-DDECIMAL_DIG=__DECIMAL_DIG__ \
     "$sketch"
 
-for f in flowgraph_fw.ino.hex flowgraph_fw.ino.elf; do
+for f in "$name.hex" "$name.elf"; do
     [ -s "$out/$f" ] || die "expected $out/$f was not produced"
 done
-avr-size -C --mcu=atmega328p "$out/flowgraph_fw.ino.elf" 2>/dev/null || avr-size "$out/flowgraph_fw.ino.elf"
-echo "build.sh: firmware at $out/flowgraph_fw.ino.elf"
+avr-size -C --mcu=atmega328p "$out/$name.elf" 2>/dev/null || avr-size "$out/$name.elf"
+echo "build.sh: firmware at $out/$name.elf"

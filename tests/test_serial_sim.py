@@ -222,3 +222,36 @@ def test_a_board_lost_for_good_is_reported_and_fails_the_close(caplog):
         g.close()
     assert any(w.startswith("close failed: LinkError: the link ended unhealthy: sim://lost: disconnected since")
                for w in g.status("out").warnings)
+
+
+def test_the_version_1_firmware_in_the_emulator_is_refused_naming_the_firmware_to_flash(tmp_path):
+    """The real version 1 sketch (tests/fixtures/flowgraph_fw_v1, the firmware before protocol v2),
+    built and run in simavr: the host refuses it, names the firmware to flash, and sends it nothing."""
+    import subprocess
+    from pathlib import Path
+
+    from flowgraph_firmware.sim import fgsim
+    from flowgraph_nodes.live.link import Link, LinkError, VersionMismatch
+
+    root = Path(__file__).resolve().parent.parent
+    sketch = root / "tests" / "fixtures" / "flowgraph_fw_v1" / "flowgraph_fw_v1.ino"
+    subprocess.run(["bash", str(root / "firmware" / "build.sh"), str(sketch), str(tmp_path)], check=True,
+                   capture_output=True, timeout=300)
+    with fgsim.EmulatedBoard(elf=tmp_path / "flowgraph_fw_v1.ino.elf") as sim:
+        before = sim.steps()
+        link = Link(lambda: sim.pty, name="old-board", wait_banner=True)
+        try:
+            link.start()
+            with pytest.raises(VersionMismatch) as info:
+                link.wait_connected(20.0)
+            msg = str(info.value)
+            assert "protocol version mismatch" in msg and "host speaks protocol version 2" in msg
+            assert "(flowgraph-fw 1.0.0) speaks protocol version 1" in msg
+            assert "firmware/flowgraph_fw" in msg and "bash firmware/build.sh" in msg
+            assert link.state == "error"
+            with pytest.raises(LinkError, match="not connected"):
+                link.request("T", 100, 100, 100)
+            time.sleep(0.3)
+            assert sim.steps() == before                 # not one step pulse
+        finally:
+            link.close()
