@@ -255,3 +255,58 @@ def test_the_version_1_firmware_in_the_emulator_is_refused_naming_the_firmware_t
             assert sim.steps() == before                 # not one step pulse
         finally:
             link.close()
+
+
+def test_a_live_log_on_the_emulated_board_survives_a_watch_reload(tmp_path):
+    """``flowgraph run --watch`` of a graph reading the emulated board into a CSV log: editing the
+    log's header mid-run moves the new rows to log-2.csv and keeps every row of log.csv."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import threading
+
+    graph = tmp_path / "g.yaml"
+    graph.write_text(
+        "flowgraph: 1\n"
+        "nodes:\n"
+        "  sense: {type: sensor.in, params: {device: sim, period_ms: 20}}\n"
+        "  clock: {type: core.timer}\n"
+        "  row: {type: core.expression, params: {expr: '[k, d]'}, in: {k: clock.ticks, d: sense.distance}}\n"
+        "  log: {type: core.csv_write, params: {path: log.csv, header: [tick, distance], overwrite: true},"
+        " in: {values: row.result}}\n"
+        "run: {rate: 50}\n", encoding="utf-8")
+    (tmp_path / "log.csv").write_text("tick,distance\n0,0.5\n", encoding="utf-8")   # a previous run's log
+    p = subprocess.Popen([sys.executable, "-m", "flowgraph.cli", "run", str(graph), "--watch"], cwd=tmp_path,
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                         env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    err: list[str] = []
+    pump = threading.Thread(target=lambda: err.extend(p.stderr), daemon=True)
+    pump.start()
+    out, beside = tmp_path / "log.csv", tmp_path / "log-2.csv"
+
+    def lines(path) -> int:
+        return path.read_bytes().count(b"\n") if path.exists() else 0
+
+    try:
+        wait_until(lambda: lines(out) > 20 or p.poll() is not None, 60.0, "rows in log.csv")
+        assert p.poll() is None, err
+        graph.write_text(graph.read_text().replace("header: [tick, distance]", "header: [n, metres]"))
+        stamp = graph.stat().st_mtime_ns + 10**9
+        os.utime(graph, ns=(stamp, stamp))
+        wait_until(lambda: lines(beside) > 10 or p.poll() is not None, 60.0, "rows in log-2.csv")
+        p.send_signal(signal.SIGTERM)
+        assert p.wait(timeout=30) == 0, err
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    pump.join(10)
+    old = out.read_text().splitlines()
+    new = beside.read_text().splitlines()
+    assert old[0] == "tick,distance" and new[0] == "n,metres"
+    assert all(len(line.split(",")) == 2 for line in old[1:] + new[1:])     # no truncated line
+    ticks = [int(float(line.split(",")[0])) for line in old[1:] + new[1:]]
+    assert ticks == list(range(ticks[0], ticks[0] + len(ticks)))          # not one row lost, none twice
+    distances = [float(line.split(",")[1]) for line in new[1:]]
+    assert any(d > 0 for d in distances), "the emulated board's distance never reached the log"
