@@ -4,8 +4,9 @@ A link opens its port with pyserial (``serial.serial_for_url``, at whatever URL 
 ``locate`` callable names at each (re)connect: the back-ends of :mod:`.backends` supply it), and
 runs a background thread that handshakes, reads and splits lines, dispatches replies (by sequence
 number), reports, status lines and events, retries, keeps the board's watchdog fed, and
-reconnects after the port vanishes.  Writes happen on the caller's thread (no wake-up delay)
-under the link's lock.  Readers outside the link see it through :meth:`Link.snapshot`, one
+reconnects after the port vanishes.  Requests are written on the caller's thread (no wake-up
+delay) under the link's lock; a new target is written by the link thread, woken from its read
+(pyserial's ``cancel_read``), so the tick that sets it never waits on a port write.  Readers outside the link see it through :meth:`Link.snapshot`, one
 immutable :class:`~flowgraph_nodes.live.snapshot.LinkSnapshot` taken under that lock, and
 :meth:`Link.health` and :meth:`Link.events_since`.
 
@@ -410,8 +411,17 @@ class Link:
         with self.lock:
             self.target = target
             self._target_dirty = True
-            if self.state == "connected":
-                self._pump()
+            port = self._port
+            wake = getattr(port, "cancel_read", None) if self.state == "connected" else None
+            if wake is None and self.state == "connected":
+                self._pump()             # a port the thread cannot be woken from: write it here
+        if wake is not None:
+            # the link thread writes it, woken from its read now: a port write can block (a full
+            # buffer, a busy machine) and the caller is the tick
+            try:
+                wake()
+            except Exception:            # the port closed meanwhile: the thread sends it on reconnect
+                pass
 
     def home(self, timeout: float = 2.0) -> sp.Reply:
         """Declare the axes' current positions zero (``Z``, at rest only): after homing them by hand."""
@@ -626,6 +636,8 @@ class Link:
             try:
                 self._read_once()
                 with self.lock:
+                    if self._target_dirty and self.state == "connected":
+                        self._pump()
                     self._check_timeouts()
                     self._keep_alive()
                     self._poll_rest()
