@@ -9,9 +9,10 @@ the checker cannot drift apart.  It is a small hand-written validator for
 exactly the subset of JSON Schema the file uses:
 
 * assertions: ``type`` (a name or a list), ``const``, ``enum``, ``minimum``,
-  ``exclusiveMinimum``, ``pattern``, ``required``;
+  ``exclusiveMinimum``, ``pattern``, ``minItems``, ``maxItems``, ``required``;
 * applicators: ``properties``, ``additionalProperties`` (boolean or schema),
-  ``propertyNames``, ``oneOf``, ``anyOf``, ``$ref`` to ``#/...`` pointers;
+  ``propertyNames``, ``items`` (one schema for every item of a list), ``oneOf``,
+  ``anyOf``, ``$ref`` to ``#/...`` pointers;
 * annotations: ``$schema``, ``$id``, ``$defs``, ``$comment``, ``title``,
   ``description``, ``default``, ``examples``, plus two flowgraph hints:
 
@@ -20,7 +21,8 @@ exactly the subset of JSON Schema the file uses:
       ``"node '{key}'"`` (``{key}`` = its key, ``{path}`` = its dotted path);
   ``x-error``
       the message when the value fails this schema's own checks (``type``,
-      ``const``, ``enum``, ``minimum``, ``exclusiveMinimum``, ``pattern``, or
+      ``const``, ``enum``, ``minimum``, ``exclusiveMinimum``, ``pattern``,
+      ``minItems``, ``maxItems``, or
       a ``oneOf``/``anyOf`` that no alternative satisfies); either one string
       or a dict keyword -> string.  ``{value}`` is replaced by the offending
       value, ``{key}`` and ``{path}`` as above.
@@ -97,11 +99,12 @@ Test = Callable[[object], bool]
 _ANNOTATIONS = frozenset({"$schema", "$id", "$defs", "$comment", "title", "description",
                           "default", "examples", "x-name", "x-error"})
 # Checked together; a failure of any of them gives one error for the value.
-_VALUE_KEYWORDS = ("type", "const", "enum", "minimum", "exclusiveMinimum", "pattern")
+_VALUE_KEYWORDS = ("type", "const", "enum", "minimum", "exclusiveMinimum", "pattern", "minItems", "maxItems")
 _OBJECT_KEYWORDS = ("required", "properties", "additionalProperties", "propertyNames")
+_ARRAY_KEYWORDS = ("items",)
 _ALTERNATIVES = ("oneOf", "anyOf")
 _SUPPORTED = (_ANNOTATIONS | {"$ref"} | set(_VALUE_KEYWORDS) | set(_OBJECT_KEYWORDS)
-              | set(_ALTERNATIVES))
+              | set(_ARRAY_KEYWORDS) | set(_ALTERNATIVES))
 _TYPES = frozenset({"null", "boolean", "integer", "number", "string", "object", "array"})
 _TEMPLATE_FIELD = re.compile(r"\{(value|key|path)\}")
 
@@ -205,6 +208,10 @@ def _keyword_test(keyword: str, arg: Any) -> Test:
     if keyword == "pattern":
         search = re.compile(arg).search
         return lambda value: not isinstance(value, str) or search(value) is not None
+    if keyword == "minItems":
+        return lambda value: not isinstance(value, list) or len(value) >= arg
+    if keyword == "maxItems":
+        return lambda value: not isinstance(value, list) or len(value) <= arg
     raise AssertionError(keyword)
 
 
@@ -257,6 +264,16 @@ def _type_phrase(name: str, schema: Schema) -> str:
             noun += f" > {_show(schema['exclusiveMinimum'])}"
     if name == "string" and "pattern" in schema:
         noun += f" matching {schema['pattern']}"
+    if name == "array":
+        low, high = schema.get("minItems"), schema.get("maxItems")
+        if low is not None and low == high:
+            noun += f" of {low} items"
+        elif low is not None and high is not None:
+            noun += f" of {low} to {high} items"
+        elif low is not None:
+            noun += f" of at least {low} items"
+        elif high is not None:
+            noun += f" of at most {high} items"
     return noun
 
 
@@ -351,6 +368,10 @@ class _Compiled:
             tests.append(self.test(self.resolve(schema["$ref"])))
         if has_object:
             tests.append(self._object_test(schema, need_dict=only == "object"))
+        if "items" in schema:
+            item = self.test(schema["items"])
+            if item is not _always:
+                tests.append(lambda value: not isinstance(value, list) or all(item(v) for v in value))
         for keyword in _ALTERNATIVES:
             if keyword in schema:
                 tests.append(self._alternatives_test(keyword, schema[keyword]))
@@ -491,7 +512,7 @@ class _Node:
     """The error reporter of one schema under the ``x-error``/``x-name`` in force."""
 
     __slots__ = ("compiled", "schema", "valid", "error", "name", "ref", "checks", "required",
-                 "properties", "allowed", "extra", "names", "alternatives")
+                 "properties", "allowed", "extra", "names", "items", "alternatives")
 
     def __init__(self, compiled: _Compiled, schema: Schema | bool, error: Any,
                  name: str | None):
@@ -510,6 +531,7 @@ class _Node:
         self.allowed: list[str] = []
         self.extra: _Node | None = None  # None: additional properties are not allowed
         self.names: _Node | None = None
+        self.items: _Node | None = None
         self.alternatives: list[_Alternatives] = []
         if isinstance(schema, bool):
             return
@@ -524,6 +546,8 @@ class _Node:
         self.extra = None if extra is False else c.node(extra, None, None)
         if "propertyNames" in schema:
             self.names = c.node(schema["propertyNames"], None, None)
+        if "items" in schema:
+            self.items = c.node(schema["items"], None, None)
         self.alternatives = [_Alternatives(c, k, schema[k], self.error, self.name)
                              for k in _ALTERNATIVES if k in schema]
 
@@ -562,6 +586,9 @@ class _Node:
             errors.append(_error(source, message, path, at_key=at_key))
         if isinstance(value, dict):
             errors += self._object_errors(value, path, source)
+        if isinstance(value, list) and self.items is not None:
+            for i, item in enumerate(value):
+                errors += self.items.errors(item, path + (i,), False, source)
         for alternatives in self.alternatives:
             errors += self._alternatives_errors(alternatives, value, path, at_key, source)
         return errors
@@ -665,9 +692,12 @@ def _audit(root: Schema) -> None:
         for keyword in ("properties", "$defs"):
             for name, sub in schema.get(keyword, {}).items():
                 visit(sub, f"{where}/{keyword}/{name}")
-        for keyword in ("additionalProperties", "propertyNames"):
+        for keyword in ("additionalProperties", "propertyNames", "items"):
             if keyword in schema:
                 visit(schema[keyword], f"{where}/{keyword}")
+        for keyword in ("minItems", "maxItems"):
+            if keyword in schema and not (isinstance(schema[keyword], int) and schema[keyword] >= 0):
+                raise ValueError(f"{where}: {keyword} must be an integer >= 0")
         for keyword in _ALTERNATIVES:
             for i, sub in enumerate(schema.get(keyword, [])):
                 visit(sub, f"{where}/{keyword}/{i}")

@@ -86,6 +86,9 @@ class GraphSpec:
     name: str = ""
     description: str = ""
     run: RunSpec = field(default_factory=RunSpec)
+    #: the file's ``ui:`` section (``flowgraph studio``'s layout: positions, sliders, panels, groups) as
+    #: plain data; its shape is checked by the schema, and the engine otherwise ignores it
+    ui: dict[str, Any] = field(default_factory=dict)
     path: str | None = None
     source: SourceMap | None = field(default=None, repr=False, compare=False)
 
@@ -129,6 +132,8 @@ class GraphSpec:
             data["outputs"] = {k: f"{w.node}.{w.port}" for k, w in self.outputs.items()}
         if self.run.ticks is not None or self.run.rate is not None:
             data["run"] = {"ticks": self.run.ticks, "rate": self.run.rate}
+        if self.ui:
+            data["ui"] = copy.deepcopy(self.ui)
         return data
 
 
@@ -187,7 +192,7 @@ def parse_graph(data: Any, source: SourceMap | None = None, path: str | None = N
                      description=data.get("description", "") or "",
                      run=RunSpec(None if run.get("ticks") is None else int(run["ticks"]),
                                  None if run.get("rate") is None else float(run["rate"])),
-                     path=path, source=source)
+                     ui=data.get("ui") or {}, path=path, source=source)
 
 
 def read_graph(source: str | os.PathLike[str], text: str | None = None) -> GraphSpec:

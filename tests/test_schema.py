@@ -156,6 +156,38 @@ CORPUS: dict[str, tuple[bool, str]] = {
     "rate zero": (False, HEAD + "nodes: {}\nrun: {rate: 0}\n"),
     "rate negative": (False, HEAD + "nodes: {}\nrun: {rate: -1.5}\n"),
     "rate string": (False, HEAD + "nodes: {}\nrun: {rate: fast}\n"),
+    "ui full": (True, HEAD + "nodes: {}\n" + """\
+ui:
+  nodes:
+    a: {pos: [120, 80.5]}
+    b: {pos: [0, 0], preview: true}
+    c: {}
+  sliders:
+    a.value: {min: 0.0, max: 0.03, step: 0.001}
+    b.x: {}
+  panels:
+    - {port: ik.dL, pos: [600, 40]}
+    - {port: a.value}
+  groups:
+    - {name: sensing, nodes: [a, b], color: "#335"}
+    - {name: empty, nodes: []}
+"""),
+    "ui empty": (True, HEAD + "nodes: {}\nui: {}\n"),
+    "ui not a mapping": (False, HEAD + "nodes: {}\nui: [1]\n"),
+    "ui unknown section": (False, HEAD + "nodes: {}\nui: {node: {}}\n"),
+    "ui pos of one number": (False, HEAD + "nodes: {}\nui: {nodes: {a: {pos: [1]}}}\n"),
+    "ui pos of three numbers": (False, HEAD + "nodes: {}\nui: {nodes: {a: {pos: [1, 2, 3]}}}\n"),
+    "ui pos with a string": (False, HEAD + "nodes: {}\nui: {nodes: {a: {pos: [1, x]}}}\n"),
+    "ui pos a mapping": (False, HEAD + "nodes: {}\nui: {nodes: {a: {pos: {x: 1}}}}\n"),
+    "ui preview not a boolean": (False, HEAD + "nodes: {}\nui: {nodes: {a: {preview: 1}}}\n"),
+    "ui bad node id": (False, HEAD + "nodes: {}\nui: {nodes: {a-b: {}}}\n"),
+    "ui slider bad target": (False, HEAD + "nodes: {}\nui: {sliders: {a: {min: 0}}}\n"),
+    "ui slider zero step": (False, HEAD + "nodes: {}\nui: {sliders: {a.b: {step: 0}}}\n"),
+    "ui slider unknown field": (False, HEAD + "nodes: {}\nui: {sliders: {a.b: {mni: 0}}}\n"),
+    "ui panels a mapping": (False, HEAD + "nodes: {}\nui: {panels: {port: a.b}}\n"),
+    "ui panel without port": (False, HEAD + "nodes: {}\nui: {panels: [{pos: [1, 2]}]}\n"),
+    "ui group bad colour": (False, HEAD + "nodes: {}\nui: {groups: [{name: g, nodes: [a], color: red}]}\n"),
+    "ui group bad member": (False, HEAD + "nodes: {}\nui: {groups: [{name: g, nodes: [a, 1]}]}\n"),
 }
 
 
@@ -218,6 +250,31 @@ def test_checker_agrees_with_jsonschema_on_random_mutations():
         assert (errors == []) == valid, (data, errors)
         seen[valid] += 1
     assert min(seen.values()) > 50  # both outcomes were exercised
+
+
+def test_checker_agrees_with_jsonschema_on_random_mutations_of_the_ui_section():
+    base, _ = parse_yaml(textwrap.dedent(CORPUS["ui full"][1]))
+    rng = random.Random(20250101)
+    seen = {True: 0, False: 0}
+    for _ in range(500):
+        data = _mutate(base, rng)
+        valid = VALIDATOR.is_valid(data)
+        errors = schema_errors(data, SourceMap("m.yaml"))
+        assert (errors == []) == valid, (data, errors)
+        seen[valid] += 1
+    assert min(seen.values()) > 20
+
+
+def test_array_keywords_of_the_checker():
+    schema = {"type": "array", "minItems": 1, "maxItems": 3, "items": {"type": "integer"}}
+    assert schema_errors([1, 2], SourceMap(), schema=schema) == []
+    (e,) = schema_errors([], SourceMap(), schema=schema)
+    assert e.message == "the document must be a list of 1 to 3 items, got []"
+    (e,) = schema_errors([1, "x"], SourceMap(), schema=schema)
+    assert (e.message, e.field) == ("item 1 must be an integer, got 'x'", "[1]")
+    assert schema_errors({"a": 1}, SourceMap(), schema={"items": {"type": "string"}}) == []
+    with pytest.raises(ValueError, match="minItems"):
+        schema_errors([], SourceMap(), schema={"type": "array", "minItems": -1})
 
 
 # --------------------------------------------------------------------------- #
@@ -293,7 +350,7 @@ NODE = HEAD + "nodes:\n  a: {type: core.value}\n"
      "bad output 'a.value.x': expected 'node.port'", "outputs.r", 4, 14),
     (NODE + "nodez: {}\n",
      "unknown field 'nodez' in the graph file (expected one of: flowgraph, name, description, "
-     "nodes, outputs, run); did you mean 'nodes'?", "nodez", 4, 1),
+     "nodes, outputs, run, ui); did you mean 'nodes'?", "nodez", 4, 1),
     (NODE + "  b: {type: x.y, Type: x.y}\n",
      "unknown field 'Type' in node 'b' (expected one of: type, params, in, doc); "
      "did you mean 'type'?", "nodes.b.Type", 4, 18),
@@ -302,6 +359,32 @@ NODE = HEAD + "nodes:\n  a: {type: core.value}\n"
      "nodes.b.zzz", 4, 18),
     (NODE + "  b: {type: x.y, doc: 3}\n", "'doc' must be a string, got 3", "nodes.b.doc", 4, 23),
     ("[1]\n", "the graph file must be a mapping, got [1]", "", 1, 1),
+    (NODE + "ui:\n  nodes:\n    a: {pos: [1]}\n",
+     "bad position [1]: expected [x, y], two numbers", "ui.nodes.a.pos", 6, 14),
+    (NODE + "ui:\n  nodes:\n    a: {pos: [1, 2, 3]}\n",
+     "bad position [1, 2, 3]: expected [x, y], two numbers", "ui.nodes.a.pos", 6, 14),
+    (NODE + "ui:\n  nodes:\n    a: {pos: [1, x]}\n",
+     "item 1 of 'ui.nodes.a.pos' must be a number, got 'x'", "ui.nodes.a.pos[1]", 6, 18),
+    (NODE + "ui:\n  nodes:\n    a: {pos: [1, 2], preview: yes}\n",
+     "'preview' must be true or false, got 'yes'", "ui.nodes.a.preview", 6, 31),
+    (NODE + "ui:\n  nodes:\n    a: {pos: [1, 2], previw: true}\n",
+     "unknown field 'previw' in the ui entry of node 'a' (expected one of: pos, preview); "
+     "did you mean 'preview'?", "ui.nodes.a.previw", 6, 22),
+    (NODE + "ui:\n  sliders:\n    a: {min: 0}\n",
+     "bad slider target 'a': expected 'node.port'", "ui.sliders.a", 6, 5),
+    (NODE + "ui:\n  sliders:\n    a.value: {min: 0, step: 0}\n",
+     "'step' must be a number > 0, got 0", "ui.sliders.a.value.step", 6, 29),
+    (NODE + "ui:\n  panels:\n    - {pos: [1, 2]}\n",
+     "missing required field 'port' in a panel", "ui.panels[0].port", 6, 7),
+    (NODE + "ui:\n  panels:\n    - {port: a-value}\n",
+     "bad panel port 'a-value': expected 'node.port'", "ui.panels[0].port", 6, 14),
+    (NODE + "ui:\n  groups:\n    - {name: g, nodes: [a], color: red}\n",
+     "bad colour 'red': expected '#rgb' or '#rrggbb'", "ui.groups[0].color", 6, 36),
+    (NODE + "ui: {nodes: [a]}\n",
+     "the 'ui.nodes' section must be a mapping, got [a]", "ui.nodes", 4, 13),
+    (NODE + "ui: {views: {}}\n",
+     "unknown field 'views' in the 'ui' section (expected one of: nodes, sliders, panels, groups)",
+     "ui.views", 4, 6),
 ])
 def test_messages(text, message, field, line, col):
     error = only_error(text)
