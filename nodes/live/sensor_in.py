@@ -60,6 +60,7 @@ class SensorIn(Node):
         self.link.subscribe(int(self.params["period_ms"]))
         self._next_event = 0
         self._row: dict[str, Any] | None = None
+        self._info: dict[str, Any] = {"distance": None, "temperature": None, "stale": True}
         await_handshake(self.link, float(self.params["connect_timeout"]))
 
     def tick(self, dt: float) -> bool:
@@ -79,14 +80,21 @@ class SensorIn(Node):
             self._row = event_row(events, count)
         link_events = {"events": count, "event": "\n".join(e.text for e in events), "event_row": self._row}
         if r is None:
+            self._info = {"distance": None, "temperature": None, "stale": True}
             return {"distance": math.nan, "temperature": math.nan, "positions": np.zeros(3, dtype=int), "flags": 0,
                     "board_ms": 0, "host_time": math.nan, "age": math.inf, "stale": True, "reports": 0,
                     "malformed": malformed, "state": snap.state, **link_events}
         age = snap.report_age()
+        stale = age > float(self.params["stale_after"])
+        self._info = {"distance": r.distance_mm / 1000.0, "temperature": r.temperature_centi / 100.0, "stale": stale}
         return {"distance": r.distance_mm / 1000.0, "temperature": r.temperature_centi / 100.0,
                 "positions": np.array(r.positions, dtype=int), "flags": r.flags, "board_ms": r.ms,
-                "host_time": snap.report_time, "age": age, "stale": age > float(self.params["stale_after"]),
+                "host_time": snap.report_time, "age": age, "stale": stale,
                 "reports": snap.counters["reports"], "malformed": malformed, "state": snap.state, **link_events}
+
+    def studio_info(self) -> dict[str, Any]:
+        """The latest reading as ``flowgraph studio`` shows it: distance (m), temperature (degC), stale."""
+        return self._info
 
     def close(self) -> None:
         """Release the link; fail (``flowgraph run`` exits 1) if the link ends unhealthy."""

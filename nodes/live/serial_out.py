@@ -24,6 +24,10 @@ needs attention), a line on stderr with its time (the ``flowgraph.live`` logger)
 ``event`` for one compute, so a ``core.csv_write`` wired to it records it; ``events`` counts them.
 A link that is not healthy when the graph closes (not connected, positions unknown, the latest
 target refused) makes :meth:`SerialOut.close` fail, which ``flowgraph run`` turns into exit code 1.
+
+For ``flowgraph studio``: :meth:`SerialOut.emergency_stop` sends the protocol's stop ``S`` (as
+``enable: false`` does) and holds: no target goes out until ``enable`` is set false and then true
+again (or the node is rebuilt); :meth:`SerialOut.studio_info` is the link's state for the page.
 """
 from __future__ import annotations
 
@@ -89,6 +93,9 @@ class SerialOut(Node):
         self._refused = 0                     # targets refused here, never sent (each counted once)
         self._last_refused: str | None = None
         self._row: dict[str, Any] | None = None
+        self._held = False                    # an emergency stop holds until enable goes false, then true
+        self._info: dict[str, Any] = {"state": self.link.snapshot().state, "rate": 0.0, "latency_ms": None,
+                                      "errors": 0, "held": False}
         await_handshake(self.link, float(self.params["connect_timeout"]))
         if self.link.snapshot().watchdog_ms != self.params["watchdog_ms"]:
             self.link.set_watchdog(int(self.params["watchdog_ms"]))
@@ -101,9 +108,13 @@ class SerialOut(Node):
         before = link.snapshot()
         if before.fatal is not None:
             raise before.fatal
+        if not enable:
+            self._held = False                # enable false, then true, releases an emergency stop
+        elif self._held:
+            self.warn("held by an emergency stop: no target is sent; set enable false, then true, to resume")
         if steps is not None:
             target = self._target(steps)      # a target that cannot be sent raises here: nothing is sent
-            if target is not None and enable:
+            if target is not None and enable and not self._held:
                 self._stopped = False
                 if target != before.target:
                     link.set_target(target)
@@ -122,11 +133,33 @@ class SerialOut(Node):
         snap = link.snapshot()
         c = snap.counters
         errors = snap.errors + c["errors"] + c.get("losses", 0) + c.get("echo_mismatches", 0) + self._refused
+        rate = self._ack_rate(snap.taken_at, c["acked"])
+        latency = snap.latency.last
+        self._info = {"state": snap.state, "rate": round(rate, 1),
+                      "latency_ms": round(latency * 1e3, 3) if math.isfinite(latency) else None,
+                      "errors": errors, "held": self._held}
         return {"state": snap.state, "latency": snap.latency.last, "latency_median": snap.latency.median,
                 "counters": snap.as_dict(), "errors": errors, "clamped": snap.clamped,
-                "acked": snap.target_acked, "rate": self._ack_rate(snap.taken_at, c["acked"]),
+                "acked": snap.target_acked, "rate": rate,
                 "positions_known": health.positions_known, "events": health.events,
                 "event": "\n".join(e.text for e in events), "event_row": self._event_row(events, health.events)}
+
+    def emergency_stop(self) -> None:
+        """Stop the motors now (the protocol's ``S``: decelerate and hold) and send no target until
+        ``enable`` goes false, then true.
+
+        Raises
+        ------
+        LinkError
+            If the stop cannot be sent (the link is not connected); the hold applies all the same.
+        """
+        self._held = True
+        self._stopped = True
+        self.link.request("S")
+
+    def studio_info(self) -> dict[str, Any]:
+        """The link as ``flowgraph studio`` shows it: state, rate (commands/s), latency_ms, errors, held."""
+        return self._info
 
     def _event_row(self, events: list[LinkEvent], count: int) -> dict[str, Any]:
         """The CSV row of the latest events (the same object until new ones arrive: no new row)."""

@@ -285,7 +285,7 @@ class Structure:
                              for i, j, k, v in zip(a, b, self.kinds, values)],
                 "fixed": np.flatnonzero(self.fixed).tolist(),
                 "plates": [list(idx) for _, idx in self.plates],
-                "rays": [], "meshes": [], "value_name": "strain", "units": "m"}
+                "rays": [], "meshes": [], "value_name": "strain", "units": ""}
 
     def __repr__(self) -> str:
         groups = ", ".join(f"{g} {c}" for g, c in list(self.counts().items())[2:])
