@@ -9,6 +9,8 @@
     flowgraph describe TYPE [--json]              one node type in full
     flowgraph dot FILE [--mermaid]                the graph as Graphviz DOT or Mermaid
     flowgraph schema                              the JSON Schema of graph files
+    flowgraph studio FILE [--device D] [--port N] [--host H] [--no-browser]
+                                                  the graph on a browser canvas, running and editable
     flowgraph COMMAND ...                         a plugin's command (entry points "flowgraph.commands")
 
 ``run --param-all NAME=VALUE`` sets the param ``NAME`` of every node that has one.  Plugins
@@ -460,6 +462,23 @@ def cmd_dot(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_studio(args: argparse.Namespace) -> int:
+    from .studio import serve
+
+    return serve(args.file, host=args.host, port=args.port, open_browser=not args.no_browser,
+                 nodes=args.nodes or (), param_all=_parse_param_all(args))
+
+
+def _port_number(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a port number, got {text!r}") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"must be 0 (a free port) to 65535, got {text!r}")
+    return value
+
+
 def cmd_schema(args: argparse.Namespace) -> int:
     from .schema import GRAPH_SCHEMA
     print(json.dumps(GRAPH_SCHEMA, indent=2))
@@ -535,11 +554,24 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("schema", help="print the JSON Schema of graph files")
     s.set_defaults(func=cmd_schema)
+
+    st = sub.add_parser("studio", help="open a graph file on a browser canvas: run it, see its values, edit it")
+    st.add_argument("file")
+    st.add_argument("--port", type=_port_number, default=0, help="port to listen on (default 0: a free one)")
+    st.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    st.add_argument("--no-browser", action="store_true", help="print the URL only; do not open a browser")
+    st.add_argument("--param-all", metavar="NAME=VALUE", dest="param_all", action=_ParamAllAction,
+                    help="set the param NAME of every node that has one (repeatable; VALUE read as YAML)")
+    for opt in plugin_options():
+        st.add_argument(opt.flag, metavar=opt.metavar, dest="param_all", action=_ParamAllAction, option=opt,
+                        help=opt.help or f"set the '{opt.param}' param of every node that has one")
+    with_nodes(st)
+    st.set_defaults(func=cmd_studio)
     return p
 
 
 COMMAND_GROUP = "flowgraph.commands"
-BUILTIN_COMMANDS = ("run", "validate", "nodes", "describe", "dot", "schema")
+BUILTIN_COMMANDS = ("run", "validate", "nodes", "describe", "dot", "schema", "studio")
 
 
 def plugin_commands() -> dict[str, Any]:
