@@ -92,3 +92,9 @@ nodes:
     in: {values: out.event_row}
 outputs: {distance: sense.distance, bend: bend.result, steps: winder.steps, dL: ik.dL, reachable: ik.reachable, state: out.state, errors: out.errors, rows: log.rows}
 run: {ticks: 100, rate: 50}
+# flowgraph studio graphs/live_track.yaml --device mock: the pretension's slider, the IK's pose in 3D
+ui:
+  sliders:
+    pretension.value: {min: 0.0, max: 0.02, step: 0.0005}
+  nodes:
+    ik: {preview: true}
