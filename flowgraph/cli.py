@@ -510,6 +510,14 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--nodes", action="append", metavar="PATH",
                         help="load custom node types from a .py file or a folder (repeatable)")
 
+    def with_param_all(sp: argparse.ArgumentParser) -> None:
+        """--param-all NAME=VALUE, and the plugins' shorthands for it (--device D)."""
+        sp.add_argument("--param-all", metavar="NAME=VALUE", dest="param_all", action=_ParamAllAction,
+                        help="set the param NAME of every node that has one (repeatable; VALUE read as YAML)")
+        for opt in plugin_options():
+            sp.add_argument(opt.flag, metavar=opt.metavar, dest="param_all", action=_ParamAllAction, option=opt,
+                            help=opt.help or f"set the '{opt.param}' param of every node that has one")
+
     r = sub.add_parser("run", help="run a graph file and print its outputs")
     r.add_argument("file")
     r.add_argument("--set", action="append", metavar="ID.PORT=VALUE", help="set an input or param (repeatable)")
@@ -521,11 +529,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--profile", action="store_true",
                    help="time every node; print the slowest at the end (in --json: a 'profile' list)")
     r.add_argument("-q", "--quiet", action="store_true", help="no node logs or run summary on stderr")
-    r.add_argument("--param-all", metavar="NAME=VALUE", dest="param_all", action=_ParamAllAction,
-                   help="set the param NAME of every node that has one (repeatable; VALUE read as YAML)")
-    for opt in plugin_options():
-        r.add_argument(opt.flag, metavar=opt.metavar, dest="param_all", action=_ParamAllAction, option=opt,
-                       help=opt.help or f"set the '{opt.param}' param of every node that has one")
+    with_param_all(r)
     with_nodes(r)
     r.set_defaults(func=cmd_run)
 
@@ -560,11 +564,7 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--port", type=_port_number, default=0, help="port to listen on (default 0: a free one)")
     st.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     st.add_argument("--no-browser", action="store_true", help="print the URL only; do not open a browser")
-    st.add_argument("--param-all", metavar="NAME=VALUE", dest="param_all", action=_ParamAllAction,
-                    help="set the param NAME of every node that has one (repeatable; VALUE read as YAML)")
-    for opt in plugin_options():
-        st.add_argument(opt.flag, metavar=opt.metavar, dest="param_all", action=_ParamAllAction, option=opt,
-                        help=opt.help or f"set the '{opt.param}' param of every node that has one")
+    with_param_all(st)
     with_nodes(st)
     st.set_defaults(func=cmd_studio)
     return p
@@ -636,4 +636,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    # `python -m flowgraph.cli`: this module runs as __main__, but plugins import flowgraph.cli (a
+    # second copy), whose ParamOption is the class their flags (--device) are instances of
+    from flowgraph.cli import main as _main
+    sys.exit(_main())
