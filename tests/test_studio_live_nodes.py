@@ -75,3 +75,30 @@ def test_studio_info_of_serial_out_and_sensor_in():
         assert sense["temperature"] == pytest.approx(g.get("sense.temperature"))
     finally:
         g.close()
+
+
+def test_the_sensor_view_is_the_ray_to_what_the_board_measures_and_the_simulated_obstacles():
+    """sensor.in's view: the IR ray from the tip (the host's arm model at the reported positions) to the
+    measured distance, and the mock board's obstacle, for the viewport."""
+    import numpy as np
+
+    from flowgraph_nodes.live.world import raycast
+
+    g = _graph("mock:studio-view")
+    try:
+        tick_until(g, lambda: g.get("sense.reports") > 2 and g.get("sense.positions")[0] > 50, what="a bent arm")
+        view = g.get("sense.view")
+        geo = view.flowgraph_preview()
+        (ray,) = geo["rays"]
+        start, end = np.array(ray["from"]), np.array(ray["to"])
+        assert np.linalg.norm(end - start) == pytest.approx(g.get("sense.distance"))
+        tip, direction = view.kinematics.tip(view.positions)
+        assert np.allclose(start, tip) and np.allclose((end - start) / np.linalg.norm(end - start), direction)
+        # the ray ends on the plate the mock board measures against (its own raycast, to the mm)
+        mesh, _ = view.obstacles[0]
+        assert raycast(mesh, tip, direction) == pytest.approx(g.get("sense.distance"), abs=1.5e-3)
+        assert len(geo["meshes"]) == 1 and len(geo["meshes"][0]["faces"]) == len(mesh.faces)
+        g.tick(0.02)
+        assert g.get("sense.view") is view or g.get("sense.view").positions != view.positions  # new only on change
+    finally:
+        g.close()

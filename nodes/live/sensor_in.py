@@ -21,6 +21,7 @@ from . import sharing
 from .backends import DEVICE_DOC
 from .errors import LinkError
 from .link import await_handshake, event_row
+from .world import Kinematics, SensorView
 
 __all__ = ["SensorIn"]
 
@@ -54,6 +55,8 @@ class SensorIn(Node):
     event = Output(type=str, doc="the link's events since the previous compute, one line each with its time ('' if none)")
     event_row = Output(type=dict, doc="{time, events, event} of the latest events; changes only when events arrive, "
                                       "so a core.csv_write wired to it keeps an event log")
+    view = Output(type=SensorView, doc="the IR ray from the tip (the mock board's arm model, from the positions) "
+                                       "and a simulated board's obstacles: for previews")
 
     def setup(self) -> None:
         self.link = sharing.acquire(self.params["device"], owner=self.id)
@@ -61,6 +64,12 @@ class SensorIn(Node):
         self._next_event = 0
         self._row: dict[str, Any] | None = None
         self._info: dict[str, Any] = {"distance": None, "temperature": None, "stale": True}
+        self._view: SensorView | None = None
+        # a simulated board (mock, emulator) knows its world: its arm model and obstacles
+        world = self.link.board
+        world = getattr(world, "feeder", None) or world
+        self._kinematics = getattr(world, "kin", None) or Kinematics()
+        self._obstacles = tuple(getattr(world, "obstacles", None) or ())
         await_handshake(self.link, float(self.params["connect_timeout"]))
 
     def tick(self, dt: float) -> bool:
@@ -83,14 +92,19 @@ class SensorIn(Node):
             self._info = {"distance": None, "temperature": None, "stale": True}
             return {"distance": math.nan, "temperature": math.nan, "positions": np.zeros(3, dtype=int), "flags": 0,
                     "board_ms": 0, "host_time": math.nan, "age": math.inf, "stale": True, "reports": 0,
-                    "malformed": malformed, "state": snap.state, **link_events}
+                    "malformed": malformed, "state": snap.state, "view": None, **link_events}
         age = snap.report_age()
         stale = age > float(self.params["stale_after"])
+        distance = r.distance_mm / 1000.0
+        v = self._view
+        if v is None or v.positions != tuple(r.positions) or v.distance != distance:
+            self._view = SensorView(self._kinematics, tuple(r.positions), distance, self._obstacles)
         self._info = {"distance": r.distance_mm / 1000.0, "temperature": r.temperature_centi / 100.0, "stale": stale}
         return {"distance": r.distance_mm / 1000.0, "temperature": r.temperature_centi / 100.0,
                 "positions": np.array(r.positions, dtype=int), "flags": r.flags, "board_ms": r.ms,
                 "host_time": snap.report_time, "age": age, "stale": stale,
-                "reports": snap.counters["reports"], "malformed": malformed, "state": snap.state, **link_events}
+                "reports": snap.counters["reports"], "malformed": malformed, "state": snap.state,
+                "view": self._view, **link_events}
 
     def studio_info(self) -> dict[str, Any]:
         """The latest reading as ``flowgraph studio`` shows it: distance (m), temperature (degC), stale."""

@@ -30,7 +30,7 @@ import numpy as np
 
 from ..robot.curvature import arc_frame, arc_position, fit_tendons
 
-__all__ = ["Kinematics", "Obstacle", "raycast", "nearest_obstacle", "default_obstacles", "load_obstacle"]
+__all__ = ["Kinematics", "Obstacle", "SensorView", "raycast", "nearest_obstacle", "default_obstacles", "load_obstacle"]
 
 #: an obstacle: a mesh (``trimesh.Trimesh``) and its temperature in degC (None: ambient)
 Obstacle = tuple[Any, Optional[float]]
@@ -139,3 +139,37 @@ def load_obstacle(spec: str) -> Obstacle:
     path, _, temp = spec.partition("@")
     mesh = trimesh.load(path, force="mesh")
     return mesh, (float(temp) if temp else None)
+
+
+#: meshes with more faces than this are previewed as their bounding box
+_PREVIEW_FACES = 20_000
+
+
+@dataclass(frozen=True, eq=False)
+class SensorView:
+    """What the IR sensor sees, for viewers: the ray from the tip (the host's model of the arm, from
+    the reported axis positions) to the distance measured, and the obstacles of a simulated world.
+
+    Compared by identity (``eq=False``): a new reading is a new value.
+    """
+
+    kinematics: Kinematics
+    positions: tuple[int, ...]
+    distance: float
+    obstacles: tuple[Obstacle, ...] = ()
+
+    def flowgraph_preview(self) -> dict[str, Any]:
+        """Rays, meshes and the tip as a point (``flowgraph studio``'s viewport), metres, base frame."""
+        tip, direction = self.kinematics.tip(self.positions)
+        rays = []
+        if math.isfinite(self.distance) and self.distance > 0:
+            rays.append({"from": tip.tolist(), "to": (tip + self.distance * direction).tolist()})
+        meshes = []
+        for mesh, _ in self.obstacles:
+            faces = np.asarray(mesh.faces)
+            if len(faces) > _PREVIEW_FACES:
+                mesh = mesh.bounding_box
+                faces = np.asarray(mesh.faces)
+            meshes.append({"vertices": np.asarray(mesh.vertices, float).tolist(), "faces": faces.tolist()})
+        return {"points": [tip.tolist()], "segments": [], "fixed": [], "plates": [], "rays": rays,
+                "meshes": meshes, "value_name": None, "units": ""}
