@@ -130,7 +130,8 @@ class SerialOut(Node):
         health = link.health()
         if health.state == "connected" and not health.positions_known:
             self.warn(f"no target is sent: {health.problem}")
-        snap = link.snapshot()
+        # one snapshot a compute: the link thread writes the new target after this tick anyway
+        snap = before
         c = snap.counters
         errors = snap.errors + c["errors"] + c.get("losses", 0) + c.get("echo_mismatches", 0) + self._refused
         rate = self._ack_rate(snap.taken_at, c["acked"])
