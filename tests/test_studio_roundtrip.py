@@ -14,7 +14,11 @@ from flowgraph.studio import roundtrip as rt
 from flowgraph.yamlsource import parse_yaml
 
 GRAPHS = sorted((Path(__file__).resolve().parent.parent / "graphs").glob("*.yaml"))
+# live_track as the edits below expect it: its own ui: section (and the comment above it) left out, so
+# that these diffs do not depend on how the example is laid out in the studio
 LIVE_TRACK = next(p for p in GRAPHS if p.name == "live_track.yaml").read_text()
+LIVE_TRACK = LIVE_TRACK[:LIVE_TRACK.index("\nrun: ")] + LIVE_TRACK[LIVE_TRACK.index("\nrun: "):].split("\n# flowgraph studio", 1)[0]
+LIVE_TRACK = LIVE_TRACK if LIVE_TRACK.endswith("\n") else LIVE_TRACK + "\n"
 HELLO = next(p for p in GRAPHS if p.name == "hello.yaml").read_text()
 
 
@@ -245,7 +249,10 @@ def test_every_node_of_every_example_can_be_removed_moved_and_previewed(path):
         assert nid not in rt.load(after)["nodes"]
         assert comments(after) == comments(text) or nid in " ".join(comments(text))
         moved = rt.set_preview(rt.set_ui_pos(text, nid, [1, 2]), nid, True)
-        assert read_graph(str(path), text=moved).ui == {"nodes": {nid: {"pos": [1, 2], "preview": True}}}
+        ui = read_graph(str(path), text=text).ui          # the example's own ui: section, if any
+        expected = {**ui, "nodes": {**ui.get("nodes", {}), nid: {**ui.get("nodes", {}).get(nid, {}),
+                                                                  "pos": [1, 2], "preview": True}}}
+        assert read_graph(str(path), text=moved).ui == expected
 
 
 # --------------------------------------------------------------------------- #
