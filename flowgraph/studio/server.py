@@ -15,7 +15,7 @@ Every request passes one middleware before any route, in this order:
 All three refuse with 403 and a one-line text body.  Routes: ``/`` (index.html), ``/static/...``
 (:data:`STATIC`), ``/vendor/<pkg>/...`` (only ``@comfyorg/litegraph``, ``three`` and ``uplot``
 under the repository's ``node_modules``; paths are resolved and must stay inside the package),
-``/api/graph`` (the ``graph`` message as JSON) and ``/ws``.
+``/api/graph`` (the ``graph`` message as JSON), ``/image`` (see :func:`_image`) and ``/ws``.
 
 Updates.  A :class:`Hub` per app listens to the :class:`~flowgraph.studio.session.Session` (on the
 tick thread; it only hands messages to the asyncio loop with ``call_soon_threadsafe``).  It keeps
@@ -34,12 +34,14 @@ import hmac
 import json
 import mimetypes
 import os
+import stat
 from pathlib import Path
 from typing import Any
 
 from aiohttp import WSMsgType, web
 
 from .session import Session, catalogue
+from .values import IMAGE_TYPES
 
 __all__ = ["make_app", "STATIC", "VENDOR_PACKAGES", "COOKIE", "vendor_root", "repo_root"]
 
@@ -154,6 +156,77 @@ async def _vendor(request: web.Request) -> web.StreamResponse:
 
 async def _api_graph(request: web.Request) -> web.StreamResponse:
     return web.json_response(request.app[_SESSION].graph_message, dumps=_dumps)
+
+
+#: the largest image file ``/image`` serves (bytes)
+IMAGE_LIMIT = 64 << 20
+#: an SVG opened on its own must not run script in the studio's origin
+IMAGE_CSP = "default-src 'none'; img-src data:; style-src 'unsafe-inline'; sandbox"
+_IMAGE_MAGIC = {"image/png": (b"\x89PNG\r\n\x1a\n",), "image/jpeg": (b"\xff\xd8\xff",),
+                "image/gif": (b"GIF87a", b"GIF89a")}
+
+
+class _NotServed(Exception):
+    """Why ``/image`` refuses (the 404's one-line text)."""
+
+
+def _read_image(path: str) -> tuple[bytes, str]:
+    """The bytes and content type of ``path`` if it is a regular image file (suffix and content agree)."""
+    name = os.path.basename(path)
+    real = os.path.realpath(path)
+    ctype = IMAGE_TYPES.get(os.path.splitext(real)[1].lower())
+    if ctype is None or ctype != IMAGE_TYPES.get(os.path.splitext(path)[1].lower()):
+        raise _NotServed(f"{name} is not an image file (.png, .svg, .jpg, .gif, .webp)")
+    try:     # O_NONBLOCK: a FIFO named like an image must not hang the open
+        fd = os.open(real, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOFOLLOW", 0))
+    except OSError as exc:
+        raise _NotServed(f"{name}: {exc.strerror or 'cannot be opened'}") from None
+    with os.fdopen(fd, "rb") as fh:
+        st = os.fstat(fh.fileno())
+        if not stat.S_ISREG(st.st_mode):
+            raise _NotServed(f"{name} is not a regular file")
+        if st.st_size > IMAGE_LIMIT:
+            raise _NotServed(f"{name} is larger than {IMAGE_LIMIT >> 20} MiB")
+        try:
+            data = fh.read(IMAGE_LIMIT + 1)
+        except OSError as exc:
+            raise _NotServed(f"{name}: {exc.strerror or 'cannot be read'}") from None
+    head = data[:4096]
+    magic = _IMAGE_MAGIC.get(ctype)
+    if (magic is not None and not data.startswith(magic)) or \
+            (ctype == "image/webp" and not (data[:4] == b"RIFF" and data[8:12] == b"WEBP")) or \
+            (ctype == "image/svg+xml" and b"<svg" not in head):
+        raise _NotServed(f"{name} does not hold {ctype} data (not written yet, or not an image)")
+    return data, ctype
+
+
+async def _image(request: web.Request) -> web.StreamResponse:
+    """``/image?node=ID&port=PORT&index=I``: the image file that output's current value names.
+
+    Only a path the output's value names now (a str, or item I of a list of str), and only an
+    existing regular image file, is served; anything else is a 404 with the reason.  The value is
+    read through :meth:`Session.output_images` (a plain read of the scheduler's slot).
+    """
+    q = request.query
+    node, port = q.get("node", ""), q.get("port", "")
+    try:
+        if not node or not port:
+            raise _NotServed("/image needs ?node=ID&port=PORT (and &index=I for a list of paths)")
+        try:
+            index = int(q.get("index", "0"))
+        except ValueError:
+            raise _NotServed(f"index must be an integer, not {q.get('index')!r}") from None
+        try:
+            paths = request.app[_SESSION].output_images(node, port)
+        except (KeyError, AttributeError):
+            raise _NotServed(f"no output {node}.{port}") from None
+        if not paths or index not in paths:
+            raise _NotServed(f"the value of {node}.{port} has no image path at index {index}")
+        data, ctype = await asyncio.get_running_loop().run_in_executor(None, _read_image, paths[index])
+    except _NotServed as exc:
+        return web.Response(status=404, text=f"flowgraph studio: {str(exc).splitlines()[0]}")
+    return web.Response(body=data, headers={"Content-Type": ctype, "Cache-Control": "no-store",
+                                            "Content-Security-Policy": IMAGE_CSP})
 
 
 def _dumps(message: Any) -> str:
@@ -350,6 +423,7 @@ def make_app(session: Session, *, token: str, host: str | None = None, vendor: P
     app.router.add_get("/static/{path:.+}", _static)
     app.router.add_get("/vendor/{path:.+}", _vendor)
     app.router.add_get("/api/graph", _api_graph)
+    app.router.add_get("/image", _image)
     app.router.add_get("/ws", _ws)
     return app
 

@@ -21,6 +21,11 @@ Deviations from the contract (``studio_protocol.md``)
 * Extra fields: ``estop`` replies also carry ``"failed": {id: message}`` (a stop that could not
   be sent); registry ports carry ``"required"`` (and ``"choices"`` for params); ``graph`` messages
   carry ``"rate"`` (the tick rate in Hz); a refused edit's ``error`` carries ``"kind"``.
+* A value that names image files (a str path or a list of them: the plot nodes' ``files``) has
+  ``"images": [{"index", "name", "mtime_ns"}]`` in its SUMMARY; those files are stat'ed every
+  tick, so a rewrite in place (the same value object) is a change.  The page shows them in pinned
+  panels through the server's ``GET /image?node=&port=&index=`` (not in the contract), which reads
+  the output's current value with :meth:`Session.output_images`.
 * ``add_node``, ``disconnect`` and ``remove_node`` give each required input they leave with
   neither a wire nor a value (of the new node, the disconnected node, the removed node's readers)
   a constant: the zero of its type (``0.0``, ``0``, ``false``, ``""``, ``[]``, ``{}``), written
@@ -79,7 +84,7 @@ from ..scheduler import MISSING
 from ..spec import GraphSpec, decode_source, read_graph
 from . import roundtrip as rt
 from .layout import layout
-from .values import NO_VALUE, jsonable, preview_geometry, slider_for, summarize
+from .values import NO_VALUE, image_entries, image_paths, jsonable, preview_geometry, slider_for, summarize
 
 __all__ = ["Session", "catalogue", "DEFAULT_RATE", "DEFAULT_MAX_RATE"]
 
@@ -199,6 +204,7 @@ class Session:
                  nodes: Sequence[str] = (), rate: float | None = None, max_rate: float = DEFAULT_MAX_RATE,
                  registry: Registry | None = None):
         self.file = os.fspath(path)
+        self._base_dir = os.path.dirname(os.path.abspath(self.file))   # relative image paths: from the file
         self.param_all = list(param_all)
         self.node_paths = [str(p) for p in nodes]
         self.registry = registry or Registry.default(self.node_paths)
@@ -386,6 +392,49 @@ class Session:
             if callable(getattr(inst, "studio_info", None)):
                 self._live.append((rn.id, inst))
         self._last_live: dict[str, Any] = {}
+        self._image_ports: dict[int, dict[int, str]] = {}   # port index -> image paths of its value
+
+    def _summary(self, idx: int, v: Any) -> dict[str, Any]:
+        """A new value's summary; one that names image files gets ``images`` (their mtimes), and
+        its port is remembered so that :meth:`_image_changes` stats those files every tick."""
+        if v is MISSING:
+            self._image_ports.pop(idx, None)
+            return NO_VALUE
+        s = summarize(v)
+        paths = image_paths(v, self._base_dir)
+        if paths:
+            self._image_ports[idx] = paths
+            s = {**s, "images": image_entries(paths)}
+        else:
+            self._image_ports.pop(idx, None)
+        return s
+
+    def _image_changes(self, fresh: set[int], changed: dict[str, Any]) -> None:
+        """Image files rewritten in place (same value, new mtime): their new summaries into ``changed``."""
+        for idx, paths in self._image_ports.items():
+            if idx in fresh:
+                continue
+            entries = image_entries(paths)
+            old = self._last_sum[idx]
+            if old is not None and entries != old.get("images"):
+                self._last_sum[idx] = s = {**old, "images": entries}
+                changed[self._ports[idx][0]] = s
+
+    def output_value(self, node: str, port: str) -> Any:
+        """The current value of output ``node.port`` (MISSING if none; KeyError for no such output).
+
+        Safe from any thread: a read of the scheduler's value slot (one list item), never a call
+        into the graph; the value may be a tick old or new, never a half-made one.
+        """
+        sched = self.graph.scheduler
+        i = sched.position[node]
+        return sched.values[sched.out_slot[i][port]]
+
+    def output_images(self, node: str, port: str) -> dict[int, str] | None:
+        """The image paths (by index) that output ``node.port``'s current value names, as its summary's
+        ``images`` lists them (:func:`~flowgraph.studio.values.image_paths`); KeyError for no such output."""
+        v = self.output_value(node, port)
+        return None if v is MISSING else image_paths(v, self._base_dir)
 
     def _snapshot(self, k: int) -> None:
         if not self._listeners:
@@ -398,15 +447,19 @@ class Session:
         values = sched.values
         last_obj, last_sum = self._last_obj, self._last_sum
         changed: dict[str, Any] = {}
+        fresh: set[int] = set()
         for idx, (key, slot) in enumerate(self._ports):
             v = values[slot]
             if v is last_obj[idx]:
                 continue
             last_obj[idx] = v
-            s = NO_VALUE if v is MISSING else summarize(v)
+            fresh.add(idx)
+            s = self._summary(idx, v)
             if s != last_sum[idx]:
                 last_sum[idx] = s
                 changed[key] = s
+        if self._image_ports:
+            self._image_changes(fresh, changed)
         status: dict[str, Any] = {}
         for i, st in enumerate(sched.status):
             seen = self._last_status[i]
@@ -425,7 +478,9 @@ class Session:
                 continue
             self._last_preview[nid] = objs
             geometry = None
-            for v in objs:
+            # an output that draws itself (flowgraph_preview: a pose, a structure) first, so that a
+            # plain 3-vector before it (realtime_ik's dL) is not previewed as one point instead
+            for v in sorted(objs, key=lambda v: not callable(getattr(v, "flowgraph_preview", None))):
                 if v is not MISSING:
                     try:
                         geometry = preview_geometry(v)

@@ -13,16 +13,25 @@ booleans, so the page can plot any scalar output over time.
 ``(N, 3)`` or ``(3,)`` array, or a list of ``[x, y, z]`` lists, is points.  Coordinates are metres; ``value_name`` and ``units`` name the segments' ``value``
 (the viewport's legend: a strain has no units).  Missing keys get their empty defaults, and
 non-finite numbers become None, so the result is always JSON.
+
+Images: :func:`image_paths` says which image files a value names (a str path, or a list of str
+paths such as the plot nodes' ``files``; no file is looked at), :func:`image_entries` stats them
+(``{"index", "name", "mtime_ns"}``).  The session adds those entries to such a port's summary as
+``images`` and re-stats them every tick, so a file rewritten in place (same value, new mtime)
+reaches the page; the server's ``/image`` serves only the files :func:`image_paths` finds in an
+output's current value.
 """
 from __future__ import annotations
 
 import math
+import os
+import stat
 from typing import Any, Mapping
 
 import numpy as np
 
 __all__ = ["summarize", "preview_geometry", "slider_for", "jsonable", "MAX_ITEMS", "MAX_TEXT", "DIGITS",
-           "MAX_POINTS", "NO_VALUE"]
+           "MAX_POINTS", "NO_VALUE", "IMAGE_TYPES", "MAX_IMAGES", "image_paths", "image_entries"]
 
 MAX_ITEMS = 8
 MAX_TEXT = 80
@@ -214,4 +223,60 @@ def preview_geometry(value: Any) -> dict[str, Any] | None:
     for key, default in _GEOMETRY_KEYS.items():
         if key not in out:
             out[key] = default()
+    return out
+
+
+# --------------------------------------------------------------------------- #
+# Image-valued outputs (the plot nodes' ``files``): the page's live image panels
+# --------------------------------------------------------------------------- #
+
+#: the image files the studio shows and serves, by suffix (lower case) -> content type
+IMAGE_TYPES: dict[str, str] = {".png": "image/png", ".svg": "image/svg+xml", ".jpg": "image/jpeg",
+                               ".jpeg": "image/jpeg", ".gif": "image/gif", ".webp": "image/webp"}
+#: the most entries of a list looked at for image paths (each is one ``os.stat`` per tick)
+MAX_IMAGES = 8
+
+
+def image_paths(value: Any, base_dir: str | None = None) -> dict[int, str] | None:
+    """The image paths a value names, by index: a str path (index 0) or a list/tuple of str paths.
+
+    Pure and bounded (no file is looked at): entries whose suffix is one of :data:`IMAGE_TYPES`,
+    among the first :data:`MAX_IMAGES`; a relative path is taken relative to ``base_dir`` (the
+    graph file's folder, as the plot nodes resolve their ``path``).  None when there is none, or
+    when the value is anything else (a list with a non-str item is not a list of paths).
+
+    >>> image_paths(["/o/s.png", "/o/s.svg", "/o/s.csv"])
+    {0: '/o/s.png', 1: '/o/s.svg'}
+    >>> image_paths("/o/s.png"), image_paths("s.txt"), image_paths(3.0), image_paths(["a.png", 1])
+    ({0: '/o/s.png'}, None, None, None)
+    """
+    if isinstance(value, str):
+        items: Any = (value,)
+    elif isinstance(value, (list, tuple)) and 0 < len(value) <= 1000:
+        items = value[:MAX_IMAGES]
+        if not all(isinstance(v, str) for v in items):
+            return None
+    else:
+        return None
+    out: dict[int, str] = {}
+    for i, p in enumerate(items):
+        if 0 < len(p) <= 4096 and "\0" not in p and os.path.splitext(p)[1].lower() in IMAGE_TYPES:
+            p = os.path.expanduser(p)
+            if not os.path.isabs(p) and base_dir is not None:
+                p = os.path.join(base_dir, p)
+            out[i] = os.path.normpath(p)
+    return out or None
+
+
+def image_entries(paths: Mapping[int, str]) -> list[dict[str, Any]]:
+    """``[{"index", "name", "mtime_ns"}]`` of :func:`image_paths`' result (one ``os.stat`` each;
+    ``mtime_ns`` is None while a file is missing or not a regular file)."""
+    out = []
+    for i, p in paths.items():
+        try:
+            st = os.stat(p)
+            mtime = st.st_mtime_ns if stat.S_ISREG(st.st_mode) else None
+        except (OSError, ValueError):
+            mtime = None
+        out.append({"index": i, "name": os.path.basename(p), "mtime_ns": mtime})
     return out

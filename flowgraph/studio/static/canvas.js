@@ -32,7 +32,10 @@
 
   Live data (tick messages, already merged by studio.js) lands in `applyValues`/`applyStatus`,
   which only mutate the nodes' `fg` fields and mark the canvas dirty; litegraph's own
-  requestAnimationFrame loop draws at most once per frame, only when dirty.
+  requestAnimationFrame loop draws at most once per frame, only when dirty.  A pinned port whose
+  summary has `images` (the plot nodes' `files`) is an image panel: the image from
+  `/image?node=&port=&index=&t=<mtime_ns>`, drawn on the canvas, reloaded when the mtime changes
+  (the last loaded image is kept across rebuilds, so an edit does not blank it).
 */
 import { LiteGraph, LGraph, LGraphCanvas } from "@comfyorg/litegraph";
 import { FlowNode, PanelNode, FlowGroup, registerNodeTypes, typeColor, shorten, TITLE_H } from "./nodes.js";
@@ -48,6 +51,16 @@ const MIN_FIT_SCALE = 0.7;
 const SPREAD_GAP_Y = 28;               // between nodes stacked in a column
 const SPREAD_GAP_X = 150;              // right of a node: room for its output values
 const MESSAGE_ROOM = 56;               // under a node with an error message (three lines)
+
+/* The /image URL of one image of an output (`t`: its mtime, so a rewritten file is a new URL).
+   The page's cookie is enough; the token is added too, as the websocket's URL has it. */
+export function imageUrl(port, entry) {
+  const [node, name] = splitPort(port);
+  const q = new URLSearchParams({ node, port: name, index: String(entry.index), t: String(entry.mtime_ns) });
+  const token = new URLSearchParams(location.search).get("token");
+  if (token) q.set("token", token);
+  return `/image?${q}`;
+}
 
 export function splitPort(ref) {
   const i = String(ref).indexOf(".");
@@ -167,6 +180,8 @@ export class GraphView {
     this.status = {};                     // node id -> {state, message, warnings}
     this.editErrors = new Map();          // node id -> refused edit's message
     this.panels = new Map();              // "node.port" -> PanelNode
+    this.panelImages = new Map();         // "node.port" -> {url, img}: an image panel's last loaded image
+    this.imageChoice = new Map();         // "node.port" -> index of the image its panel shows (several files)
     this.building = false;
     this.pointerDown = false;
     this.positionsAtDown = null;
@@ -368,9 +383,42 @@ export class GraphView {
     node.getMenuOptions = () => [
       { content: "Unpin", callback: () => this.edit({ kind: "unpin", port: panel.port }) },
       { content: "Plot", callback: () => this.onPlot(panel.port) },
+      ...this.imageMenu(panel.port),
     ];
+    const cached = this.panelImages.get(panel.port);
+    const now = this.values[panel.port];
+    if (cached && (now?.images || !now || now.text === "-")) node.adoptImage(cached.url, cached.img);
+    node.onImageLoaded = (url, img) => this.panelImages.set(panel.port, { url, img });
+    this.panelImage(node, panel.port);
     this.graph.add(node, true);
     this.panels.set(panel.port, node);
+  }
+
+  /* A pinned port whose summary has `images` shows one of them (the first, or the one picked in
+     the panel's menu), reloaded whenever its mtime changes; any other value is shown as text. */
+  panelImage(panel, port) {
+    const summary = this.values[port];
+    const images = summary?.images;
+    if (!images?.length) {
+      // no value yet (a rebuilt graph's first ticks: "-"): an image panel keeps its last image
+      if (!summary || (summary.text === "-" && summary.shape == null)) return;
+      panel.clearImage(); this.panelImages.delete(port); return;
+    }
+    const entry = images.find((e) => e.index === this.imageChoice.get(port)) ?? images[0];
+    panel.setImage(entry.mtime_ns == null ? null : imageUrl(port, entry), entry.name);
+  }
+
+  imageMenu(port) {
+    const images = this.values[port]?.images ?? [];
+    if (images.length < 2) return [];
+    return [null, ...images.map((e) => ({
+      content: `Show ${e.name}`,
+      callback: () => {
+        this.imageChoice.set(port, e.index);
+        const panel = this.panels.get(port);
+        if (panel) { this.panelImage(panel, port); this.canvas.setDirty(true, true); }
+      },
+    }))];
   }
 
   /* A group's box is fitted around its nodes (the file names nodes, not a rectangle). */
@@ -421,7 +469,7 @@ export class GraphView {
       const node = this.graph.getNodeById(id);
       if (node?.fg && !node.fg.isPanel) node.fg.values[name] = summary;
       const panel = this.panels.get(port);
-      if (panel) panel.fg.text = summary?.text ?? "";
+      if (panel) { panel.fg.text = summary?.text ?? ""; this.panelImage(panel, port); }
     }
     this.canvas.setDirty(true);
   }
@@ -449,7 +497,10 @@ export class GraphView {
 
   clearEditErrors() {
     this.editErrors.clear();
-    for (const n of this.graph._nodes) if (n.fg && !n.fg.isPanel) n.fg.editError = "";
+    for (const n of this.graph._nodes) if (n.fg && !n.fg.isPanel && n.fg.editError) {
+      n.fg.editError = "";
+      n.setState(n.fg.state);              // back to its own colours
+    }
     this.hideErrorBar();
     this.canvas.setDirty(true);
   }
@@ -683,7 +734,7 @@ export class GraphView {
       const port = `${node.id}.${slot.output.name}`;
       return [
         { content: "Plot", callback: () => this.onPlot(port) },
-        { content: "Pin value", callback: () => this.pin(port) },
+        { content: this.values[port]?.images ? "Pin image" : "Pin value", callback: () => this.pin(port) },
       ];
     }
     const to = `${node.id}.${slot.input.name}`;

@@ -16,7 +16,10 @@
   widgets, sets them to the node's state theme: dark text on light bodies, light on dark.
 
   PanelNode is a pinned value (Grasshopper's panel): a read-only yellow box titled by its port
-  that shows the port's live value text; canvas.js draws a dotted line from the port to it.
+  that shows the port's live value text; canvas.js draws a dotted line from the port to it.  A
+  port whose value names image files (its summary has `images`: the plot nodes' `files`) is
+  shown as the image itself, 320 wide, reloaded from the server's /image whenever the file's
+  mtime changes (`setImage`, called by canvas.js).
 
   Slots carry the flowgraph type name (litegraph's own type check is switched off in canvas.js:
   the server does the real one); `slot.fgType` keeps it for colours and tooltips.
@@ -29,6 +32,9 @@ const TYPE_FONT = "11px 'DejaVu Sans', Arial, sans-serif";
 const TITLE_FONT = "bold 13px 'DejaVu Sans', Arial, sans-serif";
 const VALUE_CHARS = 20;              // beside a port: at most this many characters
 const MESSAGE_LINES = 3;
+const IMAGE_W = 320;                 // an image panel's width (canvas units)
+const IMAGE_MAX_H = 480;
+const IMAGE_CAPTION = 16;            // the file's name under the image
 
 /* Per state: title bar, body, text, dim text, widget background, widget outline. */
 export const STATE_THEME = {
@@ -116,14 +122,19 @@ export class FlowNode extends LGraphNode {
   }
 
   setState(state) {
-    const theme = STATE_THEME[state] ?? STATE_THEME.pending;
     this.fg.state = state in STATE_THEME ? state : "pending";
+    const theme = this.theme;
     this.color = theme.title;
     this.bgcolor = theme.body;
     this.boxcolor = this.fg.preview ? "#41a3ff" : theme.dim;
   }
 
-  get theme() { return STATE_THEME[this.fg.state] ?? STATE_THEME.pending; }
+  /* A refused edit shows as an error on its node (red, as a failed component is in Grasshopper)
+     until the next accepted edit; otherwise the node's own state. */
+  get theme() {
+    if (this.fg.editError) return STATE_THEME.error;
+    return STATE_THEME[this.fg.state] ?? STATE_THEME.pending;
+  }
 
   onDrawBackground() { applyTheme(this.theme); }
 
@@ -245,11 +256,81 @@ export class PanelNode extends LGraphNode {
   }
 
   onDrawForeground(ctx) {
+    if (this.fg.imageUrl !== undefined) { this.drawImage(ctx); return; }
     ctx.font = "11px 'DejaVu Sans Mono', monospace";
     ctx.textAlign = "left";
     ctx.fillStyle = "#1d1a05";
     const lines = wrapText(ctx, this.fg.text || "(no value yet)", this.size[0] - 10, 2);
     lines.forEach((line, k) => ctx.fillText(line, 5, 17 + k * 14));
+  }
+
+  /* An image-valued port (its summary has `images`): the panel shows the image, IMAGE_W wide.
+     `url` changes when the file's mtime does (null: no file yet); the new image is loaded off
+     screen and replaces the old one only once it has loaded, so a rewrite never flickers and a
+     failed load keeps the last good image. */
+  setImage(url, name) {
+    this.fg.imageName = name ?? "";
+    if (url === this.fg.imageUrl) return;
+    this.fg.imageUrl = url;
+    if (!url) { this.fitImage(); return; }
+    const img = new Image();
+    img.onload = () => {
+      if (this.fg.imageUrl !== url) return;     // a newer one is on its way
+      this.adoptImage(url, img);
+      this.onImageLoaded?.(url, img);
+      this.setDirtyCanvas(true, true);
+    };
+    img.onerror = () => {
+      if (this.fg.imageUrl !== url) return;
+      this.fg.imageError = "could not load the image";
+      this.setDirtyCanvas(true);
+    };
+    img.src = url;
+  }
+
+  /* An image already loaded (by this port's panel before a rebuild): shown at once. */
+  adoptImage(url, img) {
+    this.fg.imageUrl = url;
+    this.fg.image = img;
+    this.fg.imageError = "";
+    this.fitImage();
+  }
+
+  /* Back to a text panel (the port's value is no longer an image path). */
+  clearImage() {
+    if (this.fg.imageUrl === undefined) return;
+    delete this.fg.imageUrl;
+    this.fg.image = null;
+    this.size = [210, 46];
+  }
+
+  fitImage() {
+    const img = this.fg.image;
+    const w = img?.naturalWidth || img?.width, h = img?.naturalHeight || img?.height;
+    const height = w && h ? Math.min(IMAGE_MAX_H, Math.round(IMAGE_W * h / w)) : 46;
+    this.size = [IMAGE_W, height + IMAGE_CAPTION];
+  }
+
+  drawImage(ctx) {
+    const img = this.fg.image;
+    const [w, h] = this.size;
+    const ih = h - IMAGE_CAPTION;
+    if (img) {
+      // contain: the panel's box is fitted to the image, but a capped height letterboxes it
+      const s = Math.min(w / (img.naturalWidth || w), ih / (img.naturalHeight || ih));
+      const dw = (img.naturalWidth || w) * s, dh = (img.naturalHeight || ih) * s;
+      ctx.fillStyle = "#ffffff";
+      ctx.fillRect(0, 0, w, ih);
+      ctx.imageSmoothingEnabled = true;
+      ctx.imageSmoothingQuality = "high";
+      ctx.drawImage(img, (w - dw) / 2, (ih - dh) / 2, dw, dh);
+    }
+    ctx.font = "10px 'DejaVu Sans Mono', monospace";
+    ctx.textAlign = "left";
+    ctx.fillStyle = this.fg.imageError ? "#a61d15" : "#4a4310";
+    const note = this.fg.imageError ? `${this.fg.imageName}: ${this.fg.imageError}`
+      : img ? this.fg.imageName : `${this.fg.imageName || "image"}: no image yet`;
+    ctx.fillText(fitText(ctx, note, w - 10), 5, img ? h - 5 : 17);
   }
 }
 
