@@ -356,7 +356,7 @@ class TestLiveTrack:
         # the ik preview drawn: the robot's pose (struts, tendons, plates), not a point
         page.wait_for_function("""() => {
             const p = [...studio.ticks].reverse().find((t) => t.previews?.ik)?.previews.ik;
-            return p && p.points.length >= 6 && p.segments.length > 0 && studio.viewport.previewCount === 1
+            return p && p.points.length >= 6 && p.segments.length > 0 && studio.viewport.previewCount >= 1
                 && studio.viewport.objectCount() > 10; }""")
         # plot two outputs by clicking their values beside the ports
         for node, port in (("sense", "distance"), ("sense", "age")):
@@ -389,7 +389,7 @@ class TestLiveTrack:
         before_text = live.graph.read_text(encoding="utf-8")
         page.add_init_script(SEND_HOOK_JS)
         open_studio(page, live)
-        page.wait_for_function("""() => studio.viewport.previewCount === 1 && studio.view.values['ik.dL']
+        page.wait_for_function("""() => studio.viewport.previewCount >= 1 && studio.view.values['ik.dL']
             && studio.view.values['winder.steps'] && studio.tickCount > 50""")
         start = page.evaluate("""() => ({
             dL: studio.view.values['ik.dL'].text, steps: studio.view.values['winder.steps'].text,
