@@ -123,7 +123,8 @@ class StudioProcess:
                 return m.group(1), int(m.group(2)), m.group(3)
 
     def stderr_tail(self, n: int = 40) -> str:
-        self._stderr.flush()
+        if not self._stderr.closed:
+            self._stderr.flush()
         lines = self.stderr_path.read_text(encoding="utf-8", errors="replace").splitlines()
         return "studio stderr (last lines):\n" + "\n".join(lines[-n:])
 

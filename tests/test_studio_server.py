@@ -440,7 +440,7 @@ async def test_a_500_node_graph_gets_at_most_one_message_per_tick_with_only_what
         ticks.append(await receive(ws, lambda m: m["type"] == "tick"))
     numbers = [t["tick"] for t in ticks]
     assert numbers == sorted(set(numbers))                 # one message per tick at most, in order
-    assert len(ticks) <= session.ticks - start + 2
+    assert session.ticks > start and numbers[-1] < session.ticks   # and none for a tick not yet run
     for t in ticks[1:]:
         assert not any(k.startswith("c") and not k.startswith("clock") for k in t["values"]), "constants resent"
         if t["tick"] == ticks[ticks.index(t) - 1]["tick"] + 1:     # consecutive ticks: the chain moved by one

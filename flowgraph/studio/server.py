@@ -359,7 +359,10 @@ class Hub:
 async def _ws(request: web.Request) -> web.StreamResponse:
     session: Session = request.app[_SESSION]
     hub: Hub = request.app[_HUB]
-    ws = web.WebSocketResponse(heartbeat=30.0, max_msg_size=16 << 20)
+    # no permessage-deflate: the page is on this machine (bytes are cheap, the tick's CPU is not), and
+    # aiohttp compresses big frames in a task of its own whose error is never retrieved when the
+    # page goes away mid-send
+    ws = web.WebSocketResponse(heartbeat=30.0, max_msg_size=16 << 20, compress=False)
     await ws.prepare(request)
     client = _Client(ws, hub.max_rate)
     writer = asyncio.create_task(client.run())
