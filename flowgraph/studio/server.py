@@ -17,8 +17,10 @@ All three refuse with 403 and a one-line text body.  Routes: ``/`` (index.html),
 under the repository's ``node_modules``; paths are resolved and must stay inside the package),
 ``/api/graph`` (the ``graph`` message as JSON), ``/image`` (see :func:`_image`) and ``/ws``.
 
-Updates.  A :class:`Hub` per app listens to the :class:`~flowgraph.studio.session.Session` (on the
-tick thread; it only hands messages to the asyncio loop with ``call_soon_threadsafe``).  It keeps
+Updates.  A :class:`Hub` per app listens to the :class:`~flowgraph.studio.session.Session` while
+a page is connected (on the tick thread; it only hands messages to the asyncio loop, one
+``call_soon_threadsafe`` at a time: ticks that arrive before the loop took the last batch merge
+into it).  It keeps
 the merged current state (for clients that connect later) and, per client, the pending delta:
 each tick's delta is merged into it (the newest value of each key wins) and a single writer task
 per client sends it, at most once per tick and at most ``max_rate`` times per second, less the
@@ -35,6 +37,7 @@ import json
 import mimetypes
 import os
 import stat
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -328,12 +331,43 @@ class Hub:
         self.clients: set[_Client] = set()
         self.current = _empty_state()
         self.loop: asyncio.AbstractEventLoop | None = None
+        # messages from the tick thread not yet dispatched; one hand-off to the loop at a time, so
+        # a fast tick neither floods the loop's self-pipe (where signals arrive too) nor queues a
+        # call per tick: ticks that come meanwhile merge into the last one waiting
+        self._inbox: list[tuple[str, dict[str, Any]]] = []
+        self._inbox_lock = threading.Lock()
+        self.listening = False
 
     def listener(self, kind: str, message: dict[str, Any]) -> None:
-        """Called on the tick thread: hand over only."""
+        """Called on the tick thread: hand over only (merged into what is waiting, if anything is)."""
         loop = self.loop
-        if loop is not None and not loop.is_closed():
-            loop.call_soon_threadsafe(self.dispatch, kind, message)
+        if loop is None or loop.is_closed():
+            return
+        with self._inbox_lock:
+            inbox = self._inbox
+            if kind == "tick" and inbox and inbox[-1][0] == "tick":
+                last = inbox[-1][1]
+                if last.get("_merged") is None:
+                    last = {**_empty_state(), **{k: v for k, v in last.items() if k not in _DELTA_KEYS},
+                            "_merged": True}
+                    _merge(last, inbox[-1][1])
+                    inbox[-1] = ("tick", last)
+                _merge(last, message)
+                return
+            inbox.append((kind, message))
+            if len(inbox) > 1:
+                return                       # a flush is on its way
+        try:
+            loop.call_soon_threadsafe(self._flush)
+        except RuntimeError:                 # the loop closed meanwhile
+            pass
+
+    def _flush(self) -> None:
+        with self._inbox_lock:
+            inbox, self._inbox = self._inbox, []
+        for kind, message in inbox:
+            message.pop("_merged", None)
+            self.dispatch(kind, message)
 
     def dispatch(self, kind: str, message: dict[str, Any]) -> None:
         if kind == "tick":
@@ -350,10 +384,23 @@ class Hub:
 
     def join(self, client: _Client) -> None:
         self.clients.add(client)
+        if not self.listening:
+            # the session builds deltas only while someone is listening: with no page open the
+            # studio's tick costs what flowgraph run's does; the first delta after this is complete
+            self.listening = True
+            self.current = _empty_state()
+            self.session.add_listener(self.listener)
+            return
         if "tick" in self.current:
             client.pending = {k: (dict(v) if isinstance(v, dict) else v) for k, v in self.current.items()}
             client.dirty = True
             client.wake.set()
+
+    def leave(self, client: _Client) -> None:
+        self.clients.discard(client)
+        if not self.clients and self.listening:
+            self.listening = False
+            self.session.remove_listener(self.listener)
 
 
 async def _ws(request: web.Request) -> web.StreamResponse:
@@ -383,7 +430,7 @@ async def _ws(request: web.Request) -> web.StreamResponse:
             if reply is not None:
                 client.push(reply)
     finally:
-        hub.clients.discard(client)
+        hub.leave(client)
         writer.cancel()
         try:
             await writer
@@ -413,7 +460,6 @@ def make_app(session: Session, *, token: str, host: str | None = None, vendor: P
 
     async def started(app: web.Application) -> None:
         hub.loop = asyncio.get_running_loop()
-        session.add_listener(hub.listener)
 
     async def stopping(app: web.Application) -> None:
         session.remove_listener(hub.listener)

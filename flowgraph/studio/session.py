@@ -47,8 +47,12 @@ summarised (:func:`~flowgraph.studio.values.summarize`, bounded) and sent only i
 differs.  Statuses are compared by identity of their fields first; geometry is computed only for
 nodes whose preview is on, and only when one of their output objects changed; ``studio_info()``
 of the live nodes is compared as a dict.  The first delta after a graph change is complete.
-Deltas go to the listeners (the server) with ``loop.call_soon_threadsafe``, in order with the
-``graph`` messages, so a client never gets a tick of a graph before that graph.
+A delta is built only while a listener is there (the server listens while a page is connected)
+and at most ``max_rate`` times a second (no page is sent more), so with no page open the tick
+costs what ``flowgraph run``'s does, and a fast loop pays for the deltas at the page's rate, not
+its own.  Deltas go to the listeners (the server) in order with the ``graph`` messages, so a
+client never gets a tick of a graph before that graph; the server hands them to its loop one
+batch at a time (:class:`~flowgraph.studio.server.Hub`).
 
 Edits.  ``edit``/``save``/``undo``/``redo`` run one at a time (an asyncio lock): the new text is
 made from the current one by :mod:`.roundtrip`, read with ``read_graph`` (schema), given the
@@ -209,6 +213,8 @@ class Session:
         self.node_paths = [str(p) for p in nodes]
         self.registry = registry or Registry.default(self.node_paths)
         self.max_rate = float(max_rate)
+        self._snapshot_period = 1.0 / self.max_rate if self.max_rate > 0 else 0.0
+        self._snapshot_at = -1e9
         self._rate_override = rate
         self.version = 0
         self.text = ""
@@ -345,7 +351,13 @@ class Session:
         if now - self._checked >= POLL_INTERVAL:
             self._checked = now
             self._poll_file()
-        self._snapshot(k)
+        # a delta at most max_rate times a second (no client is sent more): at a fast tick the
+        # ticks in between cost nothing, and the next delta still has every change since the last
+        if self._listeners and now - self._snapshot_at >= self._snapshot_period:
+            self._snapshot_at = now
+            self._snapshot(k)
+        elif not self._listeners:
+            self._cache_sched = None
 
     def _record_tick(self, t0: float, t1: float) -> None:
         times, ends = self._tick_times, self._tick_ends
