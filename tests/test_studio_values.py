@@ -155,7 +155,7 @@ def test_slider_ranges():
 def test_point_arrays_and_objects_with_their_own_preview():
     g = preview_geometry(np.array([[0.0, 0.0, 0.0], [1.0, np.nan, 0.0]]))
     assert g["points"] == [[0.0, 0.0, 0.0], [1.0, None, 0.0]]
-    assert set(g) == {"points", "segments", "fixed", "plates", "rays", "meshes", "value_name", "units"}
+    assert set(g) == {"points", "segments", "fixed", "plates", "rays", "loads", "meshes", "value_name", "units"}
     assert preview_geometry(np.zeros(3))["points"] == [[0.0, 0.0, 0.0]]
     assert preview_geometry(np.zeros((4, 2))) is None and preview_geometry("x") is None
 

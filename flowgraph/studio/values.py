@@ -193,7 +193,7 @@ def _point_list(value: Any) -> bool:
 
 
 _GEOMETRY_KEYS = {"points": list, "segments": list, "fixed": list, "plates": list, "rays": list,
-                  "meshes": list, "value_name": lambda: None, "units": lambda: ""}
+                  "loads": list, "meshes": list, "value_name": lambda: None, "units": lambda: ""}
 
 
 def preview_geometry(value: Any) -> dict[str, Any] | None:

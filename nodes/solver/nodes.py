@@ -38,6 +38,7 @@ from .errors import DivergenceError
 from .goal import Goal, flatten_goals
 from .relax import Relaxation, RelaxResult
 from ..structure.model import Structure
+from .preview import RelaxedView
 
 __all__ = ["Relax"]
 
@@ -80,6 +81,7 @@ class Relax(_Inputs):
     step = Output(type=float, unit="m", doc="largest coordinate change of the last iteration (Newton step; kangaroo: velocity)")
     table = Output(type=str, doc="members as a text table: label, kind, length, force, strain")
     structure = Output(type=Structure, doc="the input structure with relaxed positions (None without one)")  # type: ignore[assignment]
+    view = Output(type=RelaxedView, doc="the relaxed points, members, supports and loads: for previews")
 
     def setup(self) -> None:
         p = self.params
@@ -124,12 +126,14 @@ class Relax(_Inputs):
         if not res.converged and not p["time_budget"]:
             self.warn(f"not converged after {res.iterations} iterations (residual {res.residual:.3g} N); "
                       "raise max_iterations" + (" or use mode static" if p["mode"] == "kangaroo" else ""))
+        relaxed = structure.with_positions(res.points) if structure is not None else None
         return {
             "points": res.points, "lengths": res.lengths, "forces": res.forces, "strains": res.strains,
             "stresses": res.stresses, "reactions": res.reactions, "energy": res.energy,
             "iterations": res.iterations, "converged": res.converged, "residual": res.residual,
             "step": res.step, "table": member_table(res),
-            "structure": structure.with_positions(res.points) if structure is not None else None,
+            "structure": relaxed,
+            "view": RelaxedView(res.points, relaxed, goal_list),
         }
 
 

@@ -4,8 +4,8 @@
 
   Each node with preview on gets one PreviewItem, a THREE.Group of parts drawn from its GEOMETRY
   (see the protocol): struts as instanced cylinders, cables and tendons as line segments, fixed
-  nodes as small instanced cubes, plates as translucent polygons, rays as yellow lines, meshes as
-  grey translucent meshes, points as dots.  Segments with a `value` are coloured on one scale over
+  nodes as small instanced cubes, plates as translucent polygons, rays as yellow lines, loads as
+  orange lines along their force, meshes as grey translucent meshes, points as dots.  Segments with a `value` are coloured on one scale over
   every previewed value: blue-white-red when the values straddle zero, else viridis; the legend
   names `value_name` and the range.
 
@@ -21,6 +21,7 @@ const STRUT_COLOR = new THREE.Color("#c9d3df");
 const CABLE_COLOR = new THREE.Color("#ff9a5c");
 const TENDON_COLOR = new THREE.Color("#ffd35c");
 const RAY_COLOR = new THREE.Color("#ffe14a");
+const LOAD_COLOR = new THREE.Color("#ff8a3d");
 const VIRIDIS = ["#440154", "#414487", "#2a788e", "#22a884", "#7ad151", "#fde725"].map((c) => new THREE.Color(c));
 const DIVERGING = ["#2166ac", "#92c5de", "#f7f7f7", "#f4a582", "#b2182b"].map((c) => new THREE.Color(c));
 
@@ -129,6 +130,7 @@ class PreviewItem {
     this.plates = new Part(g, (n) => trianglesObject(n, new THREE.MeshStandardMaterial({ color: "#79c0ff",
       transparent: true, opacity: 0.3, side: THREE.DoubleSide, depthWrite: false })));
     this.rays = new Part(g, (n) => lineObject(n, false, RAY_COLOR));
+    this.loads = new Part(g, (n) => lineObject(n, false, LOAD_COLOR));
     this.meshes = new Part(g, (n) => trianglesObject(n, new THREE.MeshStandardMaterial({ color: "#9aa0a8",
       transparent: true, opacity: 0.4, side: THREE.DoubleSide, depthWrite: false })));
     this.points = new Part(g, (n) => {
@@ -138,7 +140,7 @@ class PreviewItem {
       obj.frustumCulled = false;
       return obj;
     });
-    this.parts = [this.struts, this.lines, this.fixed, this.plates, this.rays, this.meshes, this.points];
+    this.parts = [this.struts, this.lines, this.fixed, this.plates, this.rays, this.loads, this.meshes, this.points];
   }
 
   dispose() {
@@ -156,6 +158,7 @@ class PreviewItem {
     this.updateFixed(pts, geo.fixed ?? [], radius * 3);
     this.updatePlates(pts, geo.plates ?? []);
     this.updateRays(geo.rays ?? []);
+    this.updateRays(geo.loads ?? [], this.loads);
     this.updateMeshes(geo.meshes ?? []);
     this.updatePoints(pts);
   }
@@ -218,8 +221,9 @@ class PreviewItem {
     obj.geometry.computeVertexNormals();
   }
 
-  updateRays(rays) {
-    const obj = this.rays.ensure(rays.length);
+  /* Rays (the IR sensor's, yellow) and loads (orange, from the loaded node along its force): segments. */
+  updateRays(rays, part = this.rays) {
+    const obj = part.ensure(rays.length);
     if (!obj) return;
     const arr = obj.geometry.attributes.position.array;
     rays.forEach((r, i) => { arr.set(r.from, i * 6); arr.set(r.to, i * 6 + 3); });
@@ -263,7 +267,9 @@ function nested(a) {
 /* Bounding box of a GEOMETRY's points, rays and mesh vertices. */
 function geometryBox(geo, box) {
   for (const p of geo.points ?? []) box.expandByPoint(_a.fromArray(p));
-  for (const r of geo.rays ?? []) { box.expandByPoint(_a.fromArray(r.from)); box.expandByPoint(_a.fromArray(r.to)); }
+  for (const r of [...(geo.rays ?? []), ...(geo.loads ?? [])]) {
+    box.expandByPoint(_a.fromArray(r.from)); box.expandByPoint(_a.fromArray(r.to));
+  }
   for (const m of geo.meshes ?? []) for (const v of nested(m.vertices)) box.expandByPoint(_a.fromArray(v));
   return box;
 }
