@@ -112,9 +112,12 @@ async def receive(ws, want: Callable[[dict[str, Any]], bool], timeout: float = 1
 
 
 async def opening(ws) -> tuple[dict[str, Any], dict[str, Any]]:
-    registry = await receive(ws, lambda m: m["type"] == "registry")
-    graph = await receive(ws, lambda m: m["type"] == "graph")
-    return registry, graph
+    """The registry and the first graph message (the graph comes first: the catalogue may still be loading)."""
+    got: dict[str, dict[str, Any]] = {}
+    while len(got) < 2:
+        m = await receive(ws, lambda m: m["type"] in ("registry", "graph") and m["type"] not in got)
+        got[m["type"]] = m
+    return got["registry"], got["graph"]
 
 
 def value_of(tick: dict[str, Any], key: str) -> Any:

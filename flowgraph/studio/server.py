@@ -65,6 +65,7 @@ mimetypes.add_type("application/wasm", ".wasm")
 _HUB = web.AppKey("hub", object)
 _SESSION = web.AppKey("session", Session)
 _CONFIG = web.AppKey("config", dict)
+_WARMING = web.AppKey("warming", object)
 
 
 def repo_root() -> Path:
@@ -415,9 +416,11 @@ async def _ws(request: web.Request) -> web.StreamResponse:
     writer = asyncio.create_task(client.run())
     try:
         loop = asyncio.get_running_loop()
-        client.push(await loop.run_in_executor(None, catalogue, session.node_paths))
+        # the graph first: the page draws it at once; the catalogue (search box, tooltips) may still be
+        # loading every plugin, and follows when it is there
         client.push(session.graph_message)
         hub.join(client)
+        client.push(await loop.run_in_executor(None, catalogue, session.node_paths))
         async for msg in ws:
             if msg.type != WSMsgType.TEXT:
                 continue
@@ -460,6 +463,11 @@ def make_app(session: Session, *, token: str, host: str | None = None, vendor: P
 
     async def started(app: web.Application) -> None:
         hub.loop = asyncio.get_running_loop()
+        # the node catalogue (every plugin imported: about a second) is built now, while nobody waits,
+        # rather than by the first page's connection; later ones find it cached
+        warming = hub.loop.run_in_executor(None, catalogue, session.node_paths)
+        warming.add_done_callback(lambda f: f.cancelled() or f.exception())   # a failure shows at connect
+        app[_WARMING] = warming
 
     async def stopping(app: web.Application) -> None:
         session.remove_listener(hub.listener)
