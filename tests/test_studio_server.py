@@ -111,11 +111,12 @@ async def receive(ws, want: Callable[[dict[str, Any]], bool], timeout: float = 1
             seen.append(data)
 
 
-async def opening(ws) -> tuple[dict[str, Any], dict[str, Any]]:
-    """The registry and the first graph message (the graph comes first: the catalogue may still be loading)."""
+async def opening(ws, seen: list[dict[str, Any]] | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The registry and the first graph message (the graph comes first: the catalogue may still be
+    loading); the ticks that came between go to ``seen``."""
     got: dict[str, dict[str, Any]] = {}
     while len(got) < 2:
-        m = await receive(ws, lambda m: m["type"] in ("registry", "graph") and m["type"] not in got)
+        m = await receive(ws, lambda m: m["type"] in ("registry", "graph") and m["type"] not in got, seen=seen)
         got[m["type"]] = m
     return got["registry"], got["graph"]
 
@@ -433,11 +434,13 @@ async def test_a_500_node_graph_gets_at_most_one_message_per_tick_with_only_what
     path = chain_graph(tmp_path / "chain.yaml", 500)
     client, session = await studio(path, max_rate=1000)
     ws = await connect(client)
-    _, graph = await opening(ws)
+    early: list[dict[str, Any]] = []
+    _, graph = await opening(ws, early)
     assert len(graph["nodes"]) == 551
-    first = await receive(ws, lambda m: m["type"] == "tick")
+    ticks_early = [m for m in early if m["type"] == "tick"]
+    first = ticks_early[0] if ticks_early else await receive(ws, lambda m: m["type"] == "tick")
     assert "c0.value" in first["values"] and len(first["values"]) >= 550    # the first is complete
-    ticks = [first]
+    ticks = ticks_early or [first]
     start = session.ticks
     while len(ticks) < 60:
         ticks.append(await receive(ws, lambda m: m["type"] == "tick"))
