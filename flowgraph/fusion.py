@@ -56,12 +56,12 @@ def fusable(call: Callable[..., Any]) -> tuple[str, tuple] | None:
     return getattr(call, "fusable", None)
 
 
-def fused_run(values: list, start: int,
+def fused_run(values: list,
               members: Sequence[tuple[Callable[..., Any], int | tuple[int, ...], int]]) -> Callable[[], int] | None:
     """The function solving a chain of nodes in one call; see the module docstring.
 
-    ``members`` are the nodes at positions ``start, start + 1, ...``, each as ``(compute, input
-    slot or slots in port order, output slot)`` (the scheduler's inline entries); each node reads
+    ``members`` are the nodes of consecutive positions, each as ``(compute, input slot or slots
+    in port order, output slot)`` (the scheduler's inline entries); each node reads
     the one before's output through at least one input.  None if some node's ``fusable`` is not
     what :func:`fusable_text` accepts.  The caller clears the expired flags of the nodes that ran.
     """

@@ -272,12 +272,11 @@ class Scheduler:
         self._matchers: list[Callable[[tuple], Any] | None] = [None] * n
         # Nodes of one output and up to three inputs run inline in solve(); None = use runners[i].
         self._inline_plain: list[tuple | None] = [self._make_inline(i) for i in range(n)]
-        self.inline: list[tuple | None] = list(self._inline_plain)
         self.runners: list[Callable[[], None] | None] = [
             None if self._inline_plain[i] is not None else self._make_runner(i) for i in range(n)]
         # every node starts watched (as _watch(i) for each i): its first run records its status
         self._watching = bytearray(b"\x01") * n
-        self.inline = [None] * n
+        self.inline: list[tuple | None] = [None] * n
         self._find_runs()
 
     # -- fused runs (flowgraph.fusion) -------------------------------------------------------
@@ -325,8 +324,7 @@ class Scheduler:
         run[3] += change
         start = run[0]
         if change > 0 and run[3] == 1:
-            self.fused.pop(start, None)
-            self.inline[start] = None if self._watching[start] else self._inline_plain[start]
+            self._stop_using(run)
         elif change < 0 and run[3] == 0:
             self.fused[start] = r
             self.inline[start] = None      # the solve loop reaches it through `fused`
@@ -334,6 +332,12 @@ class Scheduler:
                 # made now, in the solve that ran its last watched member (which allocates anyway),
                 # not in the first solve that uses it: that one may be a one-change re-solve
                 self._fused_function(r)
+
+    def _stop_using(self, run: list) -> None:
+        """Its nodes run one by one again: its first node back on the inline path (unless watched)."""
+        start = run[0]
+        self.fused.pop(start, None)
+        self.inline[start] = None if self._watching[start] else self._inline_plain[start]
 
     def _fused_function(self, r: int) -> Callable[[], int]:
         run = self._runs[r]
@@ -343,13 +347,12 @@ class Scheduler:
             members = range(start, start + length)
             plain = self._inline_plain
             try:
-                fn = fused_run(self.values, start, [plain[k][:3] for k in members])
+                fn = fused_run(self.values, [plain[k][:3] for k in members])
             except Exception:       # the source check refused it (defence in depth): never fuse it
                 fn = None
             if fn is None:          # not fusable after all: its nodes run one by one, for good
                 run[3] = len(self.nodes) + 1
-                self.fused.pop(start, None)
-                self.inline[start] = None if self._watching[start] else plain[start]
+                self._stop_using(run)
                 return lambda: 0
             run[2] = fn
         return fn

@@ -143,9 +143,9 @@ def test_a_malformed_fusable_is_never_compiled():
     def fake(x):
         return x
     fake.fusable = ("__import__('os')", ())
-    assert fusion.fused_run(sched.values, 1, [(fake, members[0][1], members[0][2])] + members[1:]) is None
+    assert fusion.fused_run(sched.values, [(fake, members[0][1], members[0][2])] + members[1:]) is None
     fake.fusable = ("v0 + k0", (object(),))
-    assert fusion.fused_run(sched.values, 1, [(fake, members[0][1], members[0][2])] + members[1:]) is None
+    assert fusion.fused_run(sched.values, [(fake, members[0][1], members[0][2])] + members[1:]) is None
 
 
 def test_timing_nodes_runs_every_node_through_its_runner():

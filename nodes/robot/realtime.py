@@ -263,8 +263,12 @@ class RealtimeIK(Node):
             self._solver = RobotSolver(robot)
         return sur
 
+    def _good_enough(self, sur: IKSurrogate) -> bool:
+        """The table's measured error is within ``max_error``."""
+        return math.isfinite(sur.max_error) and sur.max_error <= self.params["max_error"]
+
     def _check_table(self, sur: IKSurrogate) -> None:
-        if not math.isfinite(sur.max_error) or sur.max_error > self.params["max_error"]:
+        if not self._good_enough(sur):
             raise ValueError(f"{sur.report()}: worse than max_error {self.params['max_error']:g} deg "
                              f"(more rings or directions, or a smaller max_tilt)")
 
@@ -291,7 +295,7 @@ class RealtimeIK(Node):
         self._start_refiner(robot)
         self._posed = None
         found = cached(robot, self.settings) if self.params["cache"] else None
-        if found is not None and math.isfinite(found.max_error) and found.max_error <= self.params["max_error"]:
+        if found is not None and self._good_enough(found):
             self._use(robot, found)
             return found
         self._close_builder()
@@ -340,7 +344,7 @@ class RealtimeIK(Node):
             if self._builder is not None:
                 sur = self._builder.result()
                 if sur is not None:
-                    if math.isfinite(sur.max_error) and sur.max_error <= self.params["max_error"]:
+                    if self._good_enough(sur):
                         self._use(self._robot, sur)
                         return True
                     self._builder.failure = f"{sur.report()}: worse than max_error {self.params['max_error']:g} deg"
