@@ -63,6 +63,8 @@ class ParamOption:
     param: str
     metavar: str = "VALUE"
     help: str = ""
+    #: the value is a file path as the user typed it: made absolute (from the working directory)
+    path: bool = False
 
 
 def plugin_options() -> list[ParamOption]:
@@ -139,7 +141,7 @@ def _parse_param_all(args: argparse.Namespace) -> list[tuple[str, str, Any]]:
     out = []
     for opt, value in getattr(args, "param_all", None) or []:
         if opt is not None:
-            out.append((f"{opt.flag} {value}", opt.param, value))
+            out.append((f"{opt.flag} {value}", opt.param, os.path.abspath(value) if opt.path and value else value))
             continue
         name, sep, text = value.partition("=")
         if not sep or not name.isidentifier():

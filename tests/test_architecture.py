@@ -24,6 +24,9 @@ ALLOWED = {
     "solver": {"structure"},
     "robot": {"core", "structure", "solver"},
     "live": {"core", "robot"},
+    "explore": {"core", "robot", "live", "plot"},
+    "control": {"core", "robot", "live", "plot"},
+    "calibrate": {"core", "structure", "solver", "robot", "plot"},
 }
 
 

@@ -49,29 +49,40 @@ def test_the_firmware_reads_the_sharp_curve_back(distance):
     assert 27.86 * volts ** -1.15 / 100.0 == pytest.approx(distance, rel=2e-3)
 
 
-@pytest.mark.parametrize("distance", [0.0, 0.09, 0.81, float("inf")])
-def test_out_of_range_is_below_the_firmware_floor(distance):
-    assert sharp_millivolts(distance) == 200       # the firmware reports 0 below 0.4 V
+@pytest.mark.parametrize("distance", [0.81, 1.5, float("inf"), float("nan")])
+def test_beyond_the_range_is_below_the_firmware_floor(distance):
+    assert sharp_millivolts(distance) < 400        # the firmware reports 0 below 0.4 V
+
+
+@pytest.mark.parametrize("distance", [0.03, 0.05, 0.08])
+def test_nearer_than_the_range_reads_farther(distance):
+    """The data sheet's ambiguity: below 10 cm the voltage falls again, and the firmware's fit reads it as farther."""
+    volts = sharp_millivolts(distance) / 1000.0
+    assert 0.4 <= volts <= 3.1 and 27.86 * volts ** -1.15 / 100.0 > distance
 
 
 @pytest.mark.parametrize("steps", [(0, 0, 0), (-400, 200, 200), (300, -300, 0)])
 def test_the_feeder_sees_what_the_mock_board_sees(steps):
-    board = MockBoard()
+    board = MockBoard(noise=False)
     for axis, s in zip(board.axes, steps):
         axis.pos = float(s)
-    feeder = SensorFeeder(FakeHarness(steps))
+    feeder = SensorFeeder(FakeHarness(steps), noise=False)
     distance, _ = feeder.sense(steps)
     seen, _ = board.sense()
     in_range = SENSOR_RANGE_M[0] <= distance <= SENSOR_RANGE_M[1]
-    assert seen == (pytest.approx(distance) if in_range else 0.0)
+    # the board reports what the firmware reads of the Sharp sensor's voltage: whole millimetres
+    assert seen == (pytest.approx(distance, abs=0.0015) if in_range else 0.0)
 
 
 def test_a_warm_obstacle_in_view_sets_the_temperature():
+    """A warm plate filling the thermometer's whole field of view reads its own temperature."""
     import trimesh
-    plate = trimesh.creation.box((1.0, 1.0, 0.02))
+    plate = trimesh.creation.box((100.0, 100.0, 0.02))
     plate.apply_translation([0, 0, 0.46])
-    feeder = SensorFeeder(FakeHarness(), obstacles=[(plate, 37.0)], kinematics=Kinematics(), temperature=20.0)
-    assert feeder.sense((0, 0, 0)) == (pytest.approx(0.30), 37.0)
+    feeder = SensorFeeder(FakeHarness(), obstacles=[(plate, 37.0)], kinematics=Kinematics(), temperature=20.0,
+                          noise=False)
+    distance, temperature = feeder.sense((0, 0, 0))
+    assert distance == pytest.approx(0.30) and temperature == pytest.approx(37.0, abs=0.02)
 
 
 def test_the_thread_sets_the_analog_inputs():

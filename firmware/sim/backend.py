@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from flowgraph_nodes.live.backends import Backend, Endpoint
 from flowgraph_nodes.live.errors import BackendError
+from flowgraph_nodes.live.scene import load_scene
 
 from . import fgsim
 from .feeder import SensorFeeder
@@ -28,8 +29,8 @@ from .feeder import SensorFeeder
 __all__ = ["open_sim", "SIM_BACKEND"]
 
 
-def open_sim(url: str) -> Endpoint:
-    """Start an emulated board and its sensor feeder; the :class:`Endpoint` of its pty.
+def open_sim(url: str, scene: str | None = None) -> Endpoint:
+    """Start an emulated board and its sensor feeder (in ``scene``'s world, a scene file); the :class:`Endpoint` of its pty.
 
     Raises
     ------
@@ -37,6 +38,7 @@ def open_sim(url: str) -> Endpoint:
         When the firmware or the harness cannot be built here (the reason says which tool is
         missing), or the emulator does not start.
     """
+    world = load_scene(scene) if scene else None      # a bad scene file fails before anything starts
     why = fgsim.missing()
     if why:
         raise BackendError(f"device {url!r}: the firmware or the emulator harness cannot be built here: {why}; "
@@ -45,7 +47,7 @@ def open_sim(url: str) -> Endpoint:
         sim = fgsim.EmulatedBoard()
     except Exception as exc:   # HarnessError (build or start failed), OSError
         raise BackendError(f"device {url!r}: could not start the emulator: {type(exc).__name__}: {exc}") from exc
-    sim.feeder = SensorFeeder(sim).start()
+    sim.feeder = SensorFeeder(sim, scene=world).start()
 
     def close() -> None:
         sim.feeder.stop()
@@ -56,4 +58,5 @@ def open_sim(url: str) -> Endpoint:
 
 #: what the entry point ``sim`` names
 SIM_BACKEND = Backend("sim", open_sim, missing=fgsim.missing,
-                      doc="the real firmware in simavr (firmware/sim), its sensors fed from the mock board's world")
+                      doc="the real firmware in simavr (firmware/sim), its sensors fed from the mock board's world",
+                      takes_scene=True)

@@ -10,15 +10,17 @@ link, which knows nothing of emulators.
 
 Examples
 --------
->>> sharp_millivolts(0.30), sharp_millivolts(0.0)
-(938, 200)
+>>> sharp_millivolts(0.30), sharp_millivolts(0.90), sharp_millivolts(0.05) > sharp_millivolts(0.10)
+(938, 361, False)
 """
 from __future__ import annotations
 
 import threading
 from typing import Protocol, Sequence
 
-from flowgraph_nodes.live.world import Kinematics, Obstacle, default_obstacles, nearest_obstacle
+from flowgraph_nodes.live.scene import Scene, scene_from_obstacles
+from flowgraph_nodes.live.sensors import SharpGP2Y0A21
+from flowgraph_nodes.live.world import Kinematics, Obstacle, World, default_obstacles
 
 __all__ = ["SensorFeeder", "sharp_millivolts", "SENSOR_RANGE_M"]
 
@@ -34,15 +36,16 @@ class Harness(Protocol):
     def set_adc(self, channel: int, millivolts: int) -> None: ...
 
 
-def sharp_millivolts(distance_m: float) -> int:
-    """The Sharp GP2Y0A21 output for a distance (inverse of PROTOCOL.md's d_cm = 27.86 V^-1.15).
+_SHARP = SharpGP2Y0A21(noise_v=0.0)
 
-    Out of range (0 or beyond 80 cm) gives 200 mV, below the firmware's 0.4 V floor.
+
+def sharp_millivolts(distance_m: float) -> int:
+    """The Sharp GP2Y0A21 output for a distance, without noise (:class:`~flowgraph_nodes.live.sensors.SharpGP2Y0A21`).
+
+    Over 10..80 cm the inverse of PROTOCOL.md's d_cm = 27.86 V^-1.15; beyond, below the firmware's
+    0.4 V floor; nearer than 10 cm the voltage falls again (an ambiguous, farther-looking reading).
     """
-    d_cm = distance_m * 100.0
-    if not 10.0 <= d_cm <= 80.0:
-        return 200
-    return int(round(1000.0 * (27.86 / d_cm) ** (1 / 1.15)))
+    return int(round(1000.0 * float(_SHARP.volts(distance_m, noise=False))))
 
 
 class SensorFeeder:
@@ -57,22 +60,37 @@ class SensorFeeder:
     kinematics, obstacles
         The arm and what is around it (default: the mock board's, a plate 0.45 m above the base).
     temperature
-        Ambient temperature in degC (what A1 reads unless a warm obstacle is in view).
+        Ambient temperature in degC of ``obstacles`` (what the thermometer reads with no warm object in view).
+    scene, world
+        A :class:`~flowgraph_nodes.live.scene.Scene` instead of ``obstacles`` (its ambient wins), or a
+        whole :class:`~flowgraph_nodes.live.world.World` (scene, arm, sensor models), as the mock board takes.
+    noise
+        The sensors' data-sheet noise (False: exact readings).
     """
 
     def __init__(self, sim: Harness, period: float = 0.01, *, kinematics: Kinematics | None = None,
-                 obstacles: Sequence[Obstacle] | None = None, temperature: float = 24.0) -> None:
+                 obstacles: Sequence[Obstacle] | None = None, temperature: float = 24.0,
+                 scene: Scene | None = None, world: World | None = None, noise: bool = True) -> None:
         self.sim, self.period = sim, period
-        self.kin = kinematics or Kinematics()
-        self.obstacles = list(default_obstacles() if obstacles is None else obstacles)
-        self.temperature = temperature
+        if world is None:
+            if scene is None:
+                scene = scene_from_obstacles(default_obstacles() if obstacles is None else obstacles, temperature)
+            world = World(scene, kinematics, noise=noise)
+        self.world = world
+        self.kin = world.kin
+        self.temperature = world.scene.ambient
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="fgsim-sensors", daemon=True)
 
+    @property
+    def obstacles(self) -> list[Obstacle]:
+        """The world's obstacles, ``[(mesh, temperature or None)]``."""
+        return self.world.obstacles
+
     def sense(self, steps: Sequence[int]) -> tuple[float, float]:
-        """Distance along the IR ray (m, inf when nothing is hit) and the temperature seen, for axis positions."""
-        best, temp = nearest_obstacle(self.kin, self.obstacles, steps)
-        return best, (temp if temp is not None and best <= SENSOR_RANGE_M[1] else self.temperature)
+        """Distance along the IR ray (m, inf when nothing is hit) and the object temperature seen, for axis positions."""
+        r = self.world.sense(steps)
+        return r.distance, r.temperature
 
     def start(self) -> "SensorFeeder":
         """Start the thread; returns self."""
@@ -90,6 +108,6 @@ class SensorFeeder:
             try:
                 distance, temperature = self.sense(self.sim.steps())
                 self.sim.set_adc(0, sharp_millivolts(distance))
-                self.sim.set_adc(1, int(round(temperature * 10.0)))
+                self.sim.set_thermometer(temperature, self.temperature)
             except Exception:      # the harness went away (closing): nothing left to feed
                 return

@@ -11,7 +11,9 @@ Modules, from the wire up:
   point, port paths, pyserial's URLs), extensible by plugins;
 - :mod:`.sharing`: one link per device in a process, conflicting link options refused;
 - :mod:`.mockboard` (the mock board on a pty), :mod:`.motion` (its axes), :mod:`.world` (its arm,
-  obstacles and IR ray, shared with the emulator's sensor feeder);
+  contact and what its sensors see, shared with the emulator's sensor feeder), :mod:`.scene` (the
+  world as a file: obstacles and warm targets; ``scene.load``), :mod:`.sensors` (the data-sheet
+  models of the Sharp distance sensor and the MLX90614 thermometer);
 - the nodes: :mod:`.serial_out` (``serial.out``) and :mod:`.sensor_in` (``sensor.in``).
 """
 
@@ -20,3 +22,8 @@ from flowgraph.cli import ParamOption
 #: ``flowgraph run --device X``: the back-end of every serial node (``mock``, ``sim``, a port or URL).
 DEVICE_OPTION = ParamOption("--device", "device", "DEVICE",
                             "set the 'device' param of every node that has one (mock, sim, /dev/ttyACM0, socket://...)")
+
+#: ``flowgraph run --scene FILE``: the world (obstacles, warm targets) of every simulated board.
+SCENE_OPTION = ParamOption("--scene", "scene", "FILE",
+                           "set the 'scene' param of every node that has one: a simulated board's world (a scene file)",
+                           path=True)

@@ -103,9 +103,11 @@ class Backend:
     """
 
     scheme: str
-    open: Callable[[str], Endpoint]
+    open: Callable[..., Endpoint]
     missing: Callable[[], str | None] = _runs_anywhere
     doc: str = ""
+    #: a simulated board: ``open(url, scene=PATH)`` builds its world from a scene file
+    takes_scene: bool = False
 
 
 _registry: dict[str, Backend] = {}
@@ -250,18 +252,26 @@ def _backend_of(device: str) -> Backend:
         raise UnknownScheme(device, exc.scheme, exc.known) from None
 
 
-def open_endpoint(device: str) -> Endpoint:
-    """Start what ``device`` needs and say where its port is (see the module docstring)."""
-    return _backend_of(device).open(canonical_device(device))
+def open_endpoint(device: str, scene: str | None = None) -> Endpoint:
+    """Start what ``device`` needs and say where its port is (see the module docstring).
+
+    ``scene`` (a scene file) is the world of a simulated board (``takes_scene``); a real board has
+    its own world, so other back-ends ignore it.
+    """
+    backend = _backend_of(device)
+    if scene and backend.takes_scene:
+        return backend.open(canonical_device(device), scene=scene)
+    return backend.open(canonical_device(device))
 
 
-def open_link(device: str, **options: Any) -> Link:
+def open_link(device: str, scene: str | None = None, **options: Any) -> Link:
     """A new, started :class:`~flowgraph_nodes.live.link.Link` to ``device`` (not shared: see
-    :func:`flowgraph_nodes.live.sharing.acquire`); ``options`` are the link's keyword arguments.
+    :func:`flowgraph_nodes.live.sharing.acquire`); ``options`` are the link's keyword arguments,
+    ``scene`` a simulated board's world (:func:`open_endpoint`).
 
     ``wait_banner`` defaults to the back-end's ``resets_on_open``.
     """
-    endpoint = open_endpoint(device)
+    endpoint = open_endpoint(device, scene)
     options.setdefault("wait_banner", endpoint.resets_on_open)
     try:
         link = Link(endpoint.locate, name=device, board=endpoint.board, on_close=endpoint.close, **options)
@@ -280,10 +290,11 @@ def missing(device: str) -> str | None:
 
 
 # -- the built-in back-ends -------------------------------------------------------------------------
-def _open_mock(url: str) -> Endpoint:
-    """``mock://[NAME]``: a fresh mock board on a pty (the name only keeps boards apart)."""
+def _open_mock(url: str, scene: str | None = None) -> Endpoint:
+    """``mock://[NAME]``: a fresh mock board on a pty (the name only keeps boards apart), in ``scene``'s world."""
     from .mockboard import MockBoard
-    board = MockBoard().start()
+    from .scene import load_scene
+    board = MockBoard(scene=load_scene(scene) if scene else None).start()
     return Endpoint(lambda: board.path, board=board, close=board.stop)
 
 
@@ -301,5 +312,6 @@ def _open_pyserial_url(url: str) -> Endpoint:
     return Endpoint(lambda: url, resets_on_open=scheme_of(url) not in _NO_RESET_SCHEMES)
 
 
-register_backend("mock", _open_mock, doc="an in-process mock board on a pty (mock://NAME for separate boards)")
+register_backend("mock", Backend("mock", _open_mock, doc="an in-process mock board on a pty (mock://NAME for separate "
+                                                        "boards)", takes_scene=True))
 register_backend(PORT, _open_port_path, doc="a serial port by path (/dev/ttyACM0, COM3)")

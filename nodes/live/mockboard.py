@@ -21,10 +21,11 @@ Model
   the travel limits; defaults as in the protocol (-20000..20000 steps, 4000 steps/s, 20000
   steps/s^2).  ``S`` and the watchdog decelerate to rest and hold; ``!`` stops at once and
   latches until ``X``.  Numbers beyond int32 are refused (``err <seq> 3``), as the firmware does.
-- **IR sensor**: the ray of :func:`~flowgraph_nodes.live.world.nearest_obstacle` from the tip
-  pose; reported in mm when the hit is within 0.10..0.80 m (the Sharp sensor's range), else 0.
-- **Temperature**: ``temperature`` (degC), or an obstacle's own temperature when the ray hits it
-  (a warm target in view).
+- **Sensors**: a :class:`~flowgraph_nodes.live.world.World` (the arm with contact, a scene, the
+  data-sheet sensor models of :mod:`.sensors`) answers what the board senses from where the arm
+  physically is: the Sharp sensor's voltage read back as the firmware reads it (mm, 0 out of
+  range; an object nearer than 10 cm reads farther, as on the real part) and the thermometer's
+  object temperature over its field of view.
 - **The line**: a pty moves bytes at memory speed, a UART at ``baudrate / 10`` bytes a second
   (8N1) each way.  Both directions are paced at the rate the mock claims (default 115200 baud:
   86.8 us a byte; ``baudrate=0``: unpaced): bytes are received when their last one would have
@@ -59,7 +60,8 @@ from typing import Any
 
 from . import protocol as sp
 from .motion import Axis
-from .world import Kinematics, Obstacle, default_obstacles, load_obstacle, nearest_obstacle, raycast
+from .scene import Scene, load_scene, scene_from_obstacles
+from .world import Kinematics, Obstacle, World, default_obstacles, load_obstacle, raycast
 
 # Axis, Kinematics and raycast are the board's parts, importable from here as before
 __all__ = ["MockBoard", "Axis", "Kinematics", "raycast", "main", "FW_VERSION", "FW_VERSION_V1"]
@@ -75,13 +77,19 @@ class MockBoard:
     ----------
     obstacles
         ``[(trimesh.Trimesh, temperature degC or None), ...]``; default :func:`~flowgraph_nodes.live.world.default_obstacles`.
+    scene
+        A :class:`~flowgraph_nodes.live.scene.Scene` instead of ``obstacles`` (its ambient wins).
+    world
+        A ready :class:`~flowgraph_nodes.live.world.World` (scene, arm and sensor models) instead of both.
+    noise
+        The sensors' data-sheet noise (False: exact readings, for tests).
     rate
         Motion updates per second (the thread also wakes on every received byte).
     protocol_version
         What the board speaks (tests set another value to check the host refuses; 1 also frames
         its lines as version 1 did).
     temperature
-        Ambient temperature in degC (what the sensor reports unless a warm obstacle is in view).
+        Ambient temperature in degC of ``obstacles`` (what the thermometer reads with no warm object in view).
     drop_rate, corrupt_rate, seed
         Random fault injection per received byte (the seed also picks the first boot id).
 
@@ -96,9 +104,13 @@ class MockBoard:
     def __init__(self, obstacles: list[Obstacle] | None = None, *, rate: float = 1000.0,
                  protocol_version: int = sp.PROTOCOL_VERSION, temperature: float = 22.5,
                  drop_rate: float = 0.0, corrupt_rate: float = 0.0, seed: int | None = None,
-                 kinematics: Kinematics | None = None, min_range: float = 0.10, max_range: float = 0.80,
-                 baudrate: int = sp.BAUDRATE):
-        self.obstacles = default_obstacles() if obstacles is None else list(obstacles)
+                 kinematics: Kinematics | None = None, baudrate: int = sp.BAUDRATE,
+                 scene: Scene | None = None, world: World | None = None, noise: bool = True):
+        if world is None:
+            if scene is None:
+                scene = scene_from_obstacles(default_obstacles() if obstacles is None else obstacles, temperature)
+            world = World(scene, kinematics, noise=noise)
+        self.world = world
         self.rate = float(rate)
         # A pty moves bytes at memory speed; a UART at baud / 10 bytes a second (8N1) each way.  The
         # mock paces both directions at the rate it claims (0: unpaced): a line is received when
@@ -110,11 +122,10 @@ class MockBoard:
         self.protocol_version = int(protocol_version)
         # a version 1 board frames with XOR; any other (2, or a future one) with the CRC
         self.framing = sp.LEGACY_VERSION if self.protocol_version == sp.LEGACY_VERSION else sp.PROTOCOL_VERSION
-        self.temperature = float(temperature)
+        self.temperature = world.scene.ambient
         self.drop_rate, self.corrupt_rate = float(drop_rate), float(corrupt_rate)
         self.rng = random.Random(seed)
-        self.kin = kinematics or Kinematics()
-        self.min_range, self.max_range = min_range, max_range
+        self.kin = world.kin
         self.axes = [Axis() for _ in range(sp.AXES)]
         # where the motors physically are, minus the MCU's step counters: a reset zeroes the counters, not the arm
         self.origin = [0.0] * sp.AXES
@@ -302,13 +313,16 @@ class MockBoard:
             f |= sp.FLAG_POSITIONS_KNOWN
         return f
 
+    @property
+    def obstacles(self) -> list[Obstacle]:
+        """The world's obstacles, ``[(mesh, temperature or None)]``."""
+        return self.world.obstacles
+
     def sense(self) -> tuple[float, float]:
-        """Distance (m, 0 out of range) and temperature (degC) seen from the current (physical) pose."""
-        pose = [o + a.pos for o, a in zip(self.origin, self.axes)]
-        best, temp = nearest_obstacle(self.kin, self.obstacles, pose)
-        in_range = self.min_range <= best <= self.max_range
-        temperature = temp if (temp is not None and best <= self.max_range) else self.temperature
-        return (best if in_range else 0.0), temperature
+        """Distance (m, 0 out of range, as the firmware reads the Sharp sensor) and object temperature (degC)
+        seen from the current (physical) pose."""
+        r = self.world.sense([o + a.pos for o, a in zip(self.origin, self.axes)])
+        return r.reported, r.temperature
 
     # -- the thread -------------------------------------------------------------------------------
     def _run(self) -> None:
@@ -563,6 +577,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--obstacle", action="append", default=[], metavar="MESH[@TEMP]",
                     help="obstacle mesh file (repeatable; @TEMP degC makes it a warm target); "
                          "default: a plate 0.45 m above the base")
+    ap.add_argument("--scene", metavar="FILE", help="a scene file (YAML: obstacles and warm targets); "
+                                                    "instead of --obstacle")
     ap.add_argument("--temperature", type=float, default=22.5, help="ambient temperature, degC")
     ap.add_argument("--drop-rate", type=float, default=0.0, help="probability of dropping each received byte")
     ap.add_argument("--corrupt-rate", type=float, default=0.0, help="probability of corrupting each received byte")
@@ -575,7 +591,12 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # unreadable mesh: say which
         print(f"flowgraph mock-board: cannot read obstacle: {type(exc).__name__}: {exc}", file=os.sys.stderr)
         return 2
-    board = MockBoard(obstacles, rate=args.rate, protocol_version=args.protocol, temperature=args.temperature,
+    try:
+        scene = load_scene(args.scene) if args.scene else None
+    except Exception as exc:  # the scene's errors name the file, line and field
+        print(f"flowgraph mock-board: {exc}", file=os.sys.stderr)
+        return 2
+    board = MockBoard(obstacles, scene=scene, rate=args.rate, protocol_version=args.protocol, temperature=args.temperature,
                       drop_rate=args.drop_rate, corrupt_rate=args.corrupt_rate, seed=args.seed).start()
     if args.link:
         if os.path.islink(args.link):

@@ -21,6 +21,7 @@ from . import sharing
 from .backends import DEVICE_DOC
 from .errors import LinkError
 from .link import await_handshake, event_row
+from .scene import SCENE_DOC, Scene, scene_path
 from .world import Kinematics, SensorView
 
 __all__ = ["SensorIn"]
@@ -40,10 +41,12 @@ class SensorIn(Node):
     period_ms = Param(20, type=int, unit="ms", doc="report period asked of the board (10..10000)")
     stale_after = Param(0.1, type=float, unit="s", doc="a report older than this is stale")
     connect_timeout = Param(3.0, type=float, unit="s", doc="how long setup waits for the first handshake")
+    scene = Param("", type=str, doc=SCENE_DOC)
     distance = Output(type=float, unit="m", doc="IR distance (0: out of range; nan: no report yet)")
     temperature = Output(type=float, unit="degC", doc="temperature channel")
     positions = Output(type="array", unit="steps", doc="motor positions of the three axes (int array)")
-    flags = Output(type=int, doc="1 moving, 2 watchdog tripped, 4 emergency stop, 8 clamped, 16 positions known")
+    flags = Output(type=int, doc="1 moving, 2 watchdog tripped, 4 emergency stop, 8 clamped, 16 positions known, "
+                                 "32 thermometer fault (temperature is the last good reading)")
     board_ms = Output(type=int, unit="ms", doc="the board's clock at the report")
     host_time = Output(type=float, unit="s", doc="host time (Unix) when the report arrived")
     age = Output(type=float, unit="s", doc="time since the report arrived")
@@ -55,21 +58,27 @@ class SensorIn(Node):
     event = Output(type=str, doc="the link's events since the previous compute, one line each with its time ('' if none)")
     event_row = Output(type=dict, doc="{time, events, event} of the latest events; changes only when events arrive, "
                                       "so a core.csv_write wired to it keeps an event log")
+    world = Output(type=Scene, doc="a simulated board's scene (obstacles, warm targets; None for a real board)")
     view = Output(type=SensorView, doc="the IR ray from the tip (the mock board's arm model, from the positions) "
                                        "and a simulated board's obstacles: for previews")
 
     def setup(self) -> None:
-        self.link = sharing.acquire(self.params["device"], owner=self.id)
+        self.link = sharing.acquire(self.params["device"], owner=self.id, scene=scene_path(self))
         self.link.subscribe(int(self.params["period_ms"]))
         self._next_event = 0
         self._row: dict[str, Any] | None = None
         self._info: dict[str, Any] = {"distance": None, "temperature": None, "stale": True}
         self._view: SensorView | None = None
         # a simulated board (mock, emulator) knows its world: its arm model and obstacles
-        world = self.link.board
-        world = getattr(world, "feeder", None) or world
-        self._kinematics = getattr(world, "kin", None) or Kinematics()
-        self._obstacles = tuple(getattr(world, "obstacles", None) or ())
+        board = self.link.board
+        board = getattr(board, "feeder", None) or board
+        world = getattr(board, "world", None)
+        self._kinematics = getattr(board, "kin", None) or Kinematics()
+        self._obstacles = tuple(getattr(board, "obstacles", None) or ())
+        self._scene = world.scene if world is not None else None
+        if self.params["scene"] and world is None:
+            self.warn(f"param 'scene': device {self.params['device']!r} is a real board, which has its own world; "
+                      f"the scene is not used")
         await_handshake(self.link, float(self.params["connect_timeout"]))
 
     def tick(self, dt: float) -> bool:
@@ -92,7 +101,7 @@ class SensorIn(Node):
             self._info = {"distance": None, "temperature": None, "stale": True}
             return {"distance": math.nan, "temperature": math.nan, "positions": np.zeros(3, dtype=int), "flags": 0,
                     "board_ms": 0, "host_time": math.nan, "age": math.inf, "stale": True, "reports": 0,
-                    "malformed": malformed, "state": snap.state, "view": None, **link_events}
+                    "malformed": malformed, "state": snap.state, "view": None, "world": self._scene, **link_events}
         age = snap.report_age()
         stale = age > float(self.params["stale_after"])
         distance = r.distance_mm / 1000.0
@@ -104,7 +113,7 @@ class SensorIn(Node):
                 "positions": np.array(r.positions, dtype=int), "flags": r.flags, "board_ms": r.ms,
                 "host_time": snap.report_time, "age": age, "stale": stale,
                 "reports": snap.counters["reports"], "malformed": malformed, "state": snap.state,
-                "view": self._view, **link_events}
+                "view": self._view, "world": self._scene, **link_events}
 
     def studio_info(self) -> dict[str, Any]:
         """The latest reading as ``flowgraph studio`` shows it: distance (m), temperature (degC), stale."""

@@ -42,12 +42,14 @@ from . import sharing
 from .backends import DEVICE_DOC
 from .errors import LinkError
 from .link import LinkEvent, await_handshake, event_row, int32_steps
+from .scene import SCENE_DOC, scene_path
 
 __all__ = ["SerialOut"]
 
 def _link_options(params: dict[str, Any]) -> dict[str, Any]:
     """The link options this node asks for (see :mod:`.sharing`): only those it has params for."""
     return {"ack_timeout": float(params["ack_timeout"])} if "ack_timeout" in params else {}
+
 
 
 class SerialOut(Node):
@@ -68,6 +70,7 @@ class SerialOut(Node):
     watchdog_ms = Param(1000, type=int, unit="ms", doc="board watchdog timeout (0: off)")
     ack_timeout = Param(0.25, type=float, unit="s", doc="resend a command not answered within this time")
     connect_timeout = Param(3.0, type=float, unit="s", doc="how long setup waits for the first handshake")
+    scene = Param("", type=str, doc=SCENE_DOC)
     steps = Input(None, access="list", doc="three absolute step targets (None: send nothing)")
     enable = Input(True, type=bool, doc="false: stop the motors (decelerate and hold)")
     state = Output(type=str, doc="connecting, connected, disconnected, error or closed")
@@ -86,7 +89,8 @@ class SerialOut(Node):
                                       "so a core.csv_write wired to it keeps an event log")
 
     def setup(self) -> None:
-        self.link = sharing.acquire(self.params["device"], owner=self.id, **_link_options(self.params))
+        self.link = sharing.acquire(self.params["device"], owner=self.id, scene=scene_path(self),
+                                    **_link_options(self.params))
         self._stopped = False
         self._acks: collections.deque[tuple[float, int]] = collections.deque()
         self._next_event = 0                  # the first link event this node has not shown

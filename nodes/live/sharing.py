@@ -52,6 +52,7 @@ class _Share:
     device: str
     link: Link
     holders: list[_Holder] = field(default_factory=list)
+    scene: str = ""                 # the simulated board's world it was opened with ('' none)
 
     def conflicts(self, options: dict[str, Any]) -> tuple[list[str], dict[str, Any], dict[str, Any]]:
         """The holders that asked for one of ``options`` with another value, what they asked, what differs."""
@@ -79,10 +80,11 @@ class SharedLinks:
         self._shares: dict[str, _Share] = {}
         self._lock = threading.Lock()
 
-    def acquire(self, device: str, *, owner: str = "", **options: Any) -> Link:
+    def acquire(self, device: str, *, owner: str = "", scene: str | None = None, **options: Any) -> Link:
         """The shared link of ``device`` (started on first use); pair each call with :meth:`release`.
 
-        ``owner`` names the holder (a node id) in errors; ``options`` are link options.
+        ``owner`` names the holder (a node id) in errors; ``options`` are link options; ``scene`` the
+        world a simulated board is started in (a scene file; every holder must name the same one).
 
         Raises
         ------
@@ -95,15 +97,21 @@ class SharedLinks:
         if unknown:
             raise TypeError(f"not link options: {', '.join(unknown)} (options: {', '.join(LINK_OPTIONS)})")
         key = backends.canonical_device(device)
+        scene = scene or ""
         with self._lock:
             share = self._shares.get(key)
             if share is None or share.link.snapshot().state == "closed":
-                share = _Share(device, self._open_link(device, **options))
+                share = _Share(device, self._open_link(device, scene=scene or None, **options), scene=scene)
                 self._shares[key] = share
             else:
                 owners, ours, theirs = share.conflicts(options)
                 if owners:
                     raise LinkOptionsConflict(device, owner, owners, ours, theirs)
+                if scene != share.scene:
+                    # a board's world is made when it starts: a holder cannot change it
+                    first = share.holders[0].owner if share.holders else "?"
+                    raise LinkOptionsConflict(device, owner, [first], {"scene": scene or None},
+                                              {"scene": share.scene or None})
                 new = {k: v for k, v in options.items() if k not in share.asked()}
                 if new:
                     share.link.configure(**new)
@@ -154,9 +162,9 @@ class SharedLinks:
 shared_links = SharedLinks()
 
 
-def acquire(device: str, *, owner: str = "", **options: Any) -> Link:
+def acquire(device: str, *, owner: str = "", scene: str | None = None, **options: Any) -> Link:
     """:meth:`SharedLinks.acquire` on :data:`shared_links`."""
-    return shared_links.acquire(device, owner=owner, **options)
+    return shared_links.acquire(device, owner=owner, scene=scene, **options)
 
 
 def release(link: Link, *, owner: str = "") -> None:

@@ -19,6 +19,13 @@ pure-Python :class:`~flowgraph_nodes.live.mockboard.MockBoard` and the emulator'
 - **IR ray**: from the tip along the tangent against the obstacle meshes (trimesh's ray query
   when it works here, else a vectorised Moller-Trumbore in numpy).  Default obstacle: a 1 m
   square plate 0.45 m above the base.  An obstacle may carry a temperature (a warm target).
+- **The world** (:class:`World`): the arm, a :class:`~.scene.Scene` and the sensors of
+  :mod:`.sensors` together, so the mock board and the emulator's feeder ask one object what the
+  board senses.  **Contact**: the arm's body (its arc, sampled as a polyline) cannot pass through
+  an object: when the commanded bend would take it in, the object pushes it back to the largest
+  fraction of the commanded bend, in the same direction, whose arc is free (found by bisection),
+  so the reached pose differs from the commanded one near obstacles, as on the real robot; the
+  sensors look from the reached pose.
 """
 from __future__ import annotations
 
@@ -29,8 +36,11 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from ..robot.curvature import arc_frame, arc_position, fit_tendons
+from .scene import Scene, default_scene, scene_from_obstacles
+from .sensors import MLX90614, SharpGP2Y0A21
 
-__all__ = ["Kinematics", "Obstacle", "SensorView", "raycast", "nearest_obstacle", "default_obstacles", "load_obstacle"]
+__all__ = ["Kinematics", "Obstacle", "SensorView", "World", "Reading", "raycast", "nearest_obstacle", "default_obstacles",
+           "load_obstacle"]
 
 #: an obstacle: a mesh (``trimesh.Trimesh``) and its temperature in degC (None: ambient)
 Obstacle = tuple[Any, Optional[float]]
@@ -61,11 +71,20 @@ class Kinematics:
         >>> p.round(3).tolist(), d.tolist()
         ([0.0, 0.0, 0.15], [0.0, 0.0, 1.0])
         """
+        theta, phi, arc = self.bend(steps)
+        return arc_position(theta, phi, arc), arc_frame(theta, phi)[:, 2]
+
+    def bend(self, steps: Sequence[float]) -> tuple[float, float, float]:
+        """The commanded bend ``theta`` (rad), its direction ``phi`` (rad) and the arc length (m)."""
         dL = self.tendon_dL(steps)
         # the bend from the tendons' fit; their common mode stretches the arc (never below 1 um)
         theta, phi, extension, _ = fit_tendons(dL, self.tendon_radius, self.angles)
-        arc = max(self.length + float(extension), 1e-6)
-        return arc_position(theta, phi, arc), arc_frame(theta, phi)[:, 2]
+        return float(theta), float(phi), max(self.length + float(extension), 1e-6)
+
+    def backbone(self, theta: float, phi: float, arc: float, samples: int = 16) -> np.ndarray:
+        """Points along the arm's arc from the base to the tip (samples + 1, 3)."""
+        u = np.linspace(0.0, 1.0, samples + 1)
+        return arc_position(u * theta, phi, u * arc)
 
 
 def _moller_trumbore(tris: np.ndarray, origin: np.ndarray, direction: np.ndarray) -> float:
@@ -123,6 +142,76 @@ def nearest_obstacle(kin: Kinematics, obstacles: Sequence[Obstacle],
         if d < best:
             best, temp = d, t
     return best, temp
+
+
+@dataclass(frozen=True)
+class Reading:
+    """What the end effector senses at one instant (SI units, base frame)."""
+
+    distance: float            # true distance along the IR ray (inf: nothing)
+    volts: float               # the Sharp sensor's output
+    reported: float            # the distance the firmware reports for that voltage (0: out of range)
+    temperature: float         # the thermometer's object temperature (degC)
+    ambient: float             # degC
+    tip: np.ndarray
+    direction: np.ndarray
+    contact: bool              # the commanded bend was pushed back by an object
+    bend_fraction: float       # reached bend / commanded bend (1: free)
+
+
+class World:
+    """The arm, the scene and the sensors: what a simulated board senses (see the module docstring).
+
+    >>> w = World(noise=False)
+    >>> r = w.sense([0, 0, 0])
+    >>> round(r.distance, 3), round(r.reported, 3), r.contact
+    (0.3, 0.3, False)
+    """
+
+    def __init__(self, scene: Scene | None = None, kinematics: Kinematics | None = None, *,
+                 sharp: SharpGP2Y0A21 | None = None, thermometer: MLX90614 | None = None,
+                 noise: bool = True) -> None:
+        self.scene = default_scene() if scene is None else scene
+        self.kin = kinematics or Kinematics()
+        self.sharp = sharp or SharpGP2Y0A21()
+        self.thermometer = thermometer or MLX90614()
+        self.noise = noise
+
+    @property
+    def obstacles(self) -> list[Obstacle]:
+        return self.scene.obstacles
+
+    def reached(self, steps: Sequence[float]) -> tuple[np.ndarray, np.ndarray, bool, float]:
+        """Tip, tip direction, contact and the fraction of the commanded bend reached."""
+        theta, phi, arc = self.kin.bend(steps)
+        c = 1.0
+        contact = self.scene.segments_hit(self.kin.backbone(theta, phi, arc))
+        if contact:
+            lo, hi = 0.0, 1.0
+            if self.scene.segments_hit(self.kin.backbone(0.0, phi, arc)):
+                hi = 0.0                          # in contact even straight: stays there
+            else:
+                for _ in range(14):               # 1/16384 of the commanded bend
+                    mid = 0.5 * (lo + hi)
+                    if self.scene.segments_hit(self.kin.backbone(mid * theta, phi, arc)):
+                        hi = mid
+                    else:
+                        lo = mid
+                hi = lo
+            c = hi
+        t = c * theta
+        return arc_position(t, phi, arc), arc_frame(t, phi)[:, 2], bool(contact), c
+
+    def sense(self, steps: Sequence[float]) -> Reading:
+        """The readings at axis positions ``steps`` (the reached pose's view)."""
+        tip, direction, contact, c = self.reached(steps)
+        d, _ = self.scene.raycast(tip, direction)
+        distance = float(d[0])
+        volts = float(self.sharp.volts(distance, noise=self.noise))
+        from .sensors import firmware_distance_mm
+        reported = float(firmware_distance_mm(volts)) / 1000.0
+        temp = self.thermometer.object_temperature(self.scene, tip, direction, noise=self.noise)
+        return Reading(distance, volts, reported, temp, self.scene.ambient, tip, direction, contact, c)
 
 
 def default_obstacles() -> list[Obstacle]:

@@ -1,0 +1,2 @@
+"""``calibrate.*``: fitting the robot model's unknown parameters to recorded runs by least squares.
+"""
