@@ -344,13 +344,14 @@ def test_watchdog_fires_after_silence_and_holds(ready, board):
 @pytest.mark.parametrize("mv", [450, 800, 1250, 2000, 3000])
 def test_report_distance_and_temperature(ready, board, mv):
     board.set_adc(0, mv)
-    board.set_adc(1, 253)  # 25.3 degC
+    board.set_thermometer(25.3, 21.0)  # the MLX90614 on the I2C bus: object 25.3 degC, ambient 21 degC
     assert ready.command("R", 20)[0] == "ok"
     expected = sharp_mm(mv)
-    # the 10-bit ADC quantises to ~4.9 mV: a step of 1.2 % of the distance at worst in this range
-    r = ready.expect(lambda f: f[0] == "r" and abs(int(f[5]) - expected) <= max(2, 0.02 * expected),
-                     what=f"report with distance ~{expected} mm")
-    assert abs(int(r[6]) - 2530) <= 50
+    # the 10-bit ADC quantises to ~4.9 mV: a step of 1.2 % of the distance at worst in this range;
+    # the thermometer's word to 0.02 K: the object temperature within 0.01 degC (it is read every 50 ms)
+    r = ready.expect(lambda f: f[0] == "r" and abs(int(f[5]) - expected) <= max(2, 0.02 * expected)
+                     and abs(int(f[6]) - 2530) <= 1, what=f"report with distance ~{expected} mm and 25.30 degC")
+    assert not int(r[7]) & 32                  # no thermometer fault
     assert ready.command("R", 0)[0] == "ok"
 
 

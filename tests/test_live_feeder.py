@@ -19,12 +19,17 @@ from polling import wait_until
 
 
 class FakeHarness:
-    """steps() and set_adc() as the emulated board has them."""
+    """steps(), set_adc() and set_thermometer() as the emulated board has them."""
 
     def __init__(self, steps=(0, 0, 0)):
         self.position = tuple(steps)
         self.adc: dict[int, int] = {}
+        self.thermometer: tuple[float, float] | None = None
         self.lock = threading.Lock()
+
+    def set_thermometer(self, object_c, ambient_c):
+        with self.lock:
+            self.thermometer = (object_c, ambient_c)
 
     def steps(self):
         return self.position
@@ -89,8 +94,10 @@ def test_the_thread_sets_the_analog_inputs():
     harness = FakeHarness((0, 0, 0))
     feeder = SensorFeeder(harness, period=0.005, temperature=25.3).start()
     try:
-        wait_until(lambda: len(harness.adc) == 2, what="both inputs set")
-        assert harness.adc == {0: sharp_millivolts(0.30), 1: 253}
+        wait_until(lambda: harness.adc and harness.thermometer, what="the IR input and the thermometer set")
+        # the Sharp sensor's voltage with its data-sheet noise (10 mV RMS), the thermometer's object and ambient
+        assert harness.adc[0] == pytest.approx(sharp_millivolts(0.30), abs=60) and set(harness.adc) == {0}
+        assert harness.thermometer == (pytest.approx(25.3, abs=0.1), 25.3)
     finally:
         feeder.stop()
     feeder.stop()                                     # idempotent

@@ -1,5 +1,5 @@
-// flowgraph-fw: three tendon-winder steppers, an IR distance sensor and a temperature sensor on an
-// Arduino Uno, driven over the serial protocol in ../PROTOCOL.md (version 2).
+// flowgraph-fw: three tendon-winder steppers, an IR distance sensor and an infrared thermometer (MLX90614
+// on the I2C bus) on an Arduino Uno, driven over the serial protocol in ../PROTOCOL.md (version 2).
 //
 // Safety (PROTOCOL.md, "Positions"): after a reset the step counters restart at 0 but the axes have not
 // moved, so the board does not know where they are. Until the host says so (A: set positions, or Z:
@@ -17,6 +17,8 @@
 //   at its target with the axis's acceleration, capped by its maximum speed, approached by at most
 //   accel * dt per update. That is a trapezoidal (or triangular) profile that replans from the current
 //   state whenever the target changes, so the latest target wins without a jump in velocity.
+// - The thermometer is read every THERMO_PERIOD_MS by the TWI interrupt (mlx90614.cpp); the main loop
+//   only starts a read and takes its result, so a slow or hung bus never holds up motion or serial.
 
 #include <avr/eeprom.h>
 #include <avr/io.h>
@@ -26,6 +28,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "mlx90614.h"
 #include "motion.h"
 
 // ---- identity --------------------------------------------------------------------------------------
@@ -57,13 +60,13 @@
 #define F_ESTOP 4
 #define F_CLAMPED 8
 #define F_KNOWN 16           // the positions are known (set by A or Z since the start)
+#define F_THERMO 32          // thermometer fault: its last read failed (or none yet), the temperature is the last good one
 
 // the boot counter's EEPROM cell (a fresh chip reads 0xFFFF, so its first boot id is 0)
 #define EEPROM_BOOT_ID ((uint16_t *)0)
 
 // ---- sensors ---------------------------------------------------------------------------------------
 #define PIN_IR A0
-#define PIN_TEMP A1
 #define ADC_REF_MV 5000.0f   // AVCC reference (analogReference(DEFAULT))
 #define ADC_FULL 1024.0f     // 10-bit ADC: V = code * Vref / 1024 (ATmega328P datasheet 24.7)
 #define IR_K_CM 27.86f       // Sharp GP2Y0A21: d[cm] = 27.86 * V^-1.15
@@ -71,6 +74,8 @@
 #define IR_V_MIN 0.4f
 #define IR_V_MAX 3.1f
 #define ADC_SAMPLES 4        // averaged per report
+#define THERMO_PERIOD_MS 50UL  // MLX90614 object temperature read this often (SMBus read word, ~0.55 ms of bus)
+#define THERMO_FIRST_MS 250UL  // first read this long after the start: the part's RAM is valid 0.25 s after power-on
 
 // ---- state -----------------------------------------------------------------------------------------
 static bool handshaken = false;
@@ -85,6 +90,9 @@ static bool watchdog_armed = false;                 // re-armed by every receive
 static uint32_t report_ms = 0;                      // 0 = off
 static uint32_t last_report_ms = 0;
 static uint32_t last_update_us = 0;
+static int32_t temperature_cdeg = 0;                // the last good object temperature, centi-degC
+static bool thermo_fault = true;                    // the last read failed, or none succeeded yet
+static uint32_t thermo_due_ms = THERMO_FIRST_MS;    // next read
 
 static char line[LINE_MAX + 1];
 static uint8_t line_len = 0;
@@ -181,8 +189,23 @@ static int32_t ir_distance_mm(float mv) {
     return (int32_t)(10.0f * IR_K_CM * pow(v, IR_EXP) + 0.5f);
 }
 
-// LM35: 10 mV per degC, so centi-degC = mV * 10.
-static int32_t temperature_cdeg(float mv) { return (int32_t)lroundf(mv * 10.0f); }
+// The thermometer: take a finished read (a failed one keeps the last good value and sets F_THERMO), start
+// the next when due. Never waits: mlx90614.cpp runs the bus from its interrupt and times a read out.
+static void thermo_service() {
+    uint16_t raw;
+    uint8_t r = mlx_poll(&raw);
+    if (r == MLX_OK) {
+        temperature_cdeg = mlx_centi_celsius(raw);
+        thermo_fault = false;
+    } else if (r != MLX_IDLE && r != MLX_BUSY) {
+        thermo_fault = true;  // NACK, bus error, timeout, PEC mismatch or the part's error flag
+    }
+    uint32_t now = millis();
+    if (r != MLX_BUSY && (int32_t)(now - thermo_due_ms) >= 0) {
+        thermo_due_ms = now + THERMO_PERIOD_MS;
+        mlx_start(MLX_RAM_TOBJ1);
+    }
+}
 
 static uint8_t flags() {
     uint8_t f = 0;
@@ -191,6 +214,7 @@ static uint8_t flags() {
     if (estop) f |= F_ESTOP;
     if (clamped_since_report) f |= F_CLAMPED;
     if (positions_known) f |= F_KNOWN;
+    if (thermo_fault) f |= F_THERMO;
     return f;
 }
 
@@ -198,13 +222,12 @@ static void send_report() {
     int32_t p[N_AXES];
     motion_positions(p);
     int32_t dist = ir_distance_mm(read_mv(PIN_IR));
-    int32_t temp = temperature_cdeg(read_mv(PIN_TEMP));
     out_begin();
     out_str("r");
     out_sp_long((int32_t)millis());
     for (uint8_t k = 0; k < N_AXES; k++) out_sp_long(p[k]);
     out_sp_long(dist);
-    out_sp_long(temp);
+    out_sp_long(temperature_cdeg);
     out_sp_long(flags());
     out_send();
     clamped_since_report = false;
@@ -439,6 +462,7 @@ void setup() {
     boot_id = (uint16_t)(eeprom_read_word(EEPROM_BOOT_ID) + 1);
     eeprom_update_word(EEPROM_BOOT_ID, boot_id);
     motion_init();
+    mlx_init();
     Serial.begin(BAUD);
     last_rx_ms = millis();
     last_update_us = micros();
@@ -454,6 +478,7 @@ void loop() {
         last_update_us = now_us;
         motion_update(dt_us > 20000UL ? 0.02f : dt_us * 1e-6f);
     }
+    thermo_service();
 
     uint32_t now = millis();
     if (handshaken && watchdog_ms && watchdog_armed && now - last_rx_ms >= watchdog_ms) {
@@ -468,7 +493,7 @@ void loop() {
         send_report();
     }
 
-    // Idle until the next interrupt (Timer0 every 1.024 ms, a received byte, a step tick). The
+    // Idle until the next interrupt (Timer0 every 1.024 ms, a received byte, a step tick, a TWI event). The
     // cli/sei pair closes the race with a byte arriving between the check and the sleep: the
     // instruction after sei runs before any pending interrupt, so SLEEP wakes at once.
     cli();

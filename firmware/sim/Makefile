@@ -4,7 +4,7 @@
 CC ?= cc
 CFLAGS ?= -O2 -g -Wall -Wextra
 SIMAVR_CFLAGS := $(shell pkg-config --cflags simavr 2>/dev/null || echo -I/usr/include/simavr)
-LDLIBS := -l:libsimavr.so.2 -lutil
+LDLIBS := -l:libsimavr.so.2 -lutil -lm
 
 fgsim: fgsim.c
 	$(CC) $(CFLAGS) $(SIMAVR_CFLAGS) -o $@ $< $(LDLIBS)

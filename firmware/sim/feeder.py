@@ -2,9 +2,10 @@
 
 Design: the emulator (:mod:`.fgsim`) runs the real firmware but has nothing around it.  Every
 ``period`` seconds a :class:`SensorFeeder` reads the axis positions from the harness's STEP
-counters, casts the IR ray from the constant-curvature tip pose against the mock board's
-obstacles (the same world model as the mock board: :mod:`flowgraph_nodes.live.world`), and sets
-A0 on the Sharp sensor's curve and A1 at the LM35's 10 mV per degC.  So the ``sim://`` loop is
+counters and asks the world (:class:`~flowgraph_nodes.live.world.World`, the mock board's own:
+the arm with its contact, a scene, the data-sheet sensor models) what the end effector senses;
+it sets A0 to the Sharp sensor's voltage (its noise included) and the emulated MLX90614's
+object and ambient temperatures, which the firmware reads over I2C.  So the ``sim://`` loop is
 closed as the ``mock://`` one is.  It lives here, beside the harness it drives, not in the host's
 link, which knows nothing of emulators.
 
@@ -35,6 +36,8 @@ class Harness(Protocol):
 
     def set_adc(self, channel: int, millivolts: int) -> None: ...
 
+    def set_thermometer(self, object_c: float, ambient_c: float) -> None: ...
+
 
 _SHARP = SharpGP2Y0A21(noise_v=0.0)
 
@@ -54,7 +57,7 @@ class SensorFeeder:
     Parameters
     ----------
     sim
-        The emulated board (``steps()`` and ``set_adc()``).
+        The emulated board (``steps()``, ``set_adc()`` and ``set_thermometer()``).
     period
         Seconds between updates.
     kinematics, obstacles
@@ -106,8 +109,8 @@ class SensorFeeder:
     def _run(self) -> None:
         while not self._stop.wait(self.period):
             try:
-                distance, temperature = self.sense(self.sim.steps())
-                self.sim.set_adc(0, sharp_millivolts(distance))
-                self.sim.set_thermometer(temperature, self.temperature)
+                r = self.world.sense(self.sim.steps())
+                self.sim.set_adc(0, int(round(r.volts * 1000.0)))
+                self.sim.set_thermometer(r.temperature, r.ambient)
             except Exception:      # the harness went away (closing): nothing left to feed
                 return

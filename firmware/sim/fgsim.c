@@ -10,6 +10,10 @@
  * Then stdin takes one control command per line, each answered by one line on stdout:
  *
  *   adc <channel> <millivolts>   set an analog input (A0..A7)          -> ok
+ *   thermo <object> <ambient>    the MLX90614's Tobj1 and Ta, centi-degC -> ok
+ *   thermo-fault <what>          pec | nack | error | hang | off        -> ok
+ *   thermo?                      the thermometer part's state          -> thermo <object> <ambient> <fault> <reads> <last read us>
+ *   thermo-frame?                the last read word's bytes on the bus -> frame <6 hex bytes> (frame - before any)
  *   steps?                       STEP pulses per axis, signed by DIR   -> steps <c0> <c1> <c2>
  *   clock?                       emulated time                         -> clock <cycles> <microseconds>
  *   speed?                       emulated time / wall time so far      -> speed <ratio> <lag events>
@@ -28,11 +32,17 @@
  * thread runs the AVR in slices of SLICE_US emulated microseconds; between slices it moves bytes between
  * the pty and the UART (honouring the UART's XON/XOFF input flow control), answers control commands and
  * sleeps (in ppoll, so input wakes it) until the wall clock catches up with the emulated clock.
+ *
+ * The end effector's thermometer is an emulated MLX90614 on simavr's TWI (see "MLX90614" below): a slave
+ * part on the TWI's IRQs, answering SMBus "read word" at address 0x5A with the PEC, plus a bus timing fix
+ * (simavr 1.6 completes every TWI step after 9 us whatever the bit rate; here each takes its time at the
+ * SCL rate the firmware set in TWBR/TWPS).
  */
 #define _GNU_SOURCE
 #include <errno.h>
 #include <fcntl.h>
 #include <inttypes.h>
+#include <math.h>
 #include <poll.h>
 #include <pty.h>
 #include <signal.h>
@@ -46,6 +56,7 @@
 
 #include <avr_adc.h>
 #include <avr_ioport.h>
+#include <avr_twi.h>
 #include <avr_uart.h>
 #include <sim_avr.h>
 #include <sim_elf.h>
@@ -80,6 +91,208 @@ static void step_hook(struct avr_irq_t *irq, uint32_t value, void *param) {
 static void dir_hook(struct avr_irq_t *irq, uint32_t value, void *param) {
     (void)irq;
     dir_level[(int)(intptr_t)param] = value ? 1 : 0;
+}
+
+/* ---- MLX90614 on the TWI bus -------------------------------------------------------------------- */
+/*
+ * The Melexis MLX90614 infrared thermometer as an SMBus slave on simavr's TWI. simavr's master sends the
+ * part one message per bus event on TWI_IRQ_OUTPUT (avr_twi.h): TWI_COND_START with the address byte
+ * (after a START or a repeated START), TWI_COND_WRITE with a byte the master sends, TWI_COND_READ when
+ * the master clocks a byte in, TWI_COND_STOP. The part answers at once on TWI_IRQ_INPUT: TWI_COND_ACK
+ * (data 1) to acknowledge an address or a byte (no answer is a NACK), TWI_COND_READ with the byte it
+ * puts on the bus.
+ *
+ * What the part does (MLX90614 data sheet, SMBus "read word"):
+ *     S  addr+W A  command A  Sr  addr+R A  LSB A  MSB A  PEC N  P
+ * It acknowledges its address 0x5A (and 0x00, which every MLX90614 answers); the command selects RAM
+ * (0x00..0x1F: 0x06 Ta, 0x07 Tobj1) or EEPROM (0x20..0x3F: only 0x0E, its SMBus address, is modelled;
+ * the others read 0). It sends the word LSB first, then the PEC: CRC-8 (0x07, initial 0, MSB first) of
+ * addr+W, command, addr+R, LSB, MSB, the address bytes as sent. Further bytes read 0xFF (a released bus).
+ * Written data beyond the command (an EEPROM write word) is acknowledged and ignored.
+ * Temperatures are words in 0.02 K (bit 15, the error flag, clear); `thermo` sets them in centi-degC,
+ * rounded to the nearest 0.02 K and held within the word's 0..0x7FFF (-273.15..382.19 degC).
+ *
+ * Faults (`thermo-fault`): pec, bit 14 of every word read arrives flipped, so the PEC does not match (a
+ * reader that took it anyway would be 327.68 K off); nack, the part acknowledges nothing (absent,
+ * asleep); error, the linearised temperatures (0x06..0x08) come with bit 15, the part's error flag, set
+ * and a right PEC; hang, the bus is held (SCL low): the TWI step under way never completes; off.
+ */
+#define MLX_ADDR 0x5A
+#define MLX_RAM_TA 0x06
+#define MLX_RAM_TOBJ1 0x07
+enum { FAULT_OFF, FAULT_PEC, FAULT_NACK, FAULT_ERROR, FAULT_HANG, N_FAULTS };
+static const char *const FAULT_NAME[N_FAULTS] = {"off", "pec", "nack", "error", "hang"};
+
+static avr_twi_t *twi;     /* simavr's TWI module: its registers and its pending status timer */
+static avr_irq_t *twi_in;  /* the part answers on this IRQ */
+
+static struct {
+    uint16_t ram[32];
+    int fault;
+    /* the transaction under way */
+    int addressed;         /* the last address byte was ours (and acknowledged) */
+    int reading;           /* addressed for reading */
+    int have_command;
+    uint8_t command;
+    uint8_t frame[5];      /* addr+W, command, addr+R, LSB, MSB: what the PEC covers */
+    int nframe;
+    uint8_t out[3];        /* LSB, MSB, PEC as sent */
+    int nread;             /* bytes the master clocked in since addr+R */
+    /* bus time, from the START request (TWSTA) to the STOP request (TWSTO) */
+    int in_transaction;
+    uint64_t start_cycle;
+    uint64_t reads;        /* read words that ended with the PEC read and a STOP */
+    uint64_t last_cycles;  /* the last such read's bus time */
+    uint8_t last_frame[6]; /* its bytes as on the bus: addr+W, command, addr+R, LSB, MSB, PEC */
+} mlx;
+
+static uint8_t smbus_pec(const uint8_t *b, int n) {
+    uint8_t c = 0;
+    while (n--) {
+        c ^= *b++;
+        for (int i = 0; i < 8; i++) c = (c & 0x80) ? (uint8_t)((c << 1) ^ 0x07) : (uint8_t)(c << 1);
+    }
+    return c;
+}
+
+static uint16_t mlx_raw(int centi_degc) {
+    long raw = lround((centi_degc + 27315.0) / 2.0);
+    return (uint16_t)(raw < 0 ? 0 : raw > 0x7FFF ? 0x7FFF : raw);
+}
+
+static int mlx_centi(uint16_t raw) { return 2 * (int)(raw & 0x7FFF) - 27315; }
+
+static void mlx_forget(void) {  /* the transaction is over (STOP, TWI disabled, MCU reset) */
+    mlx.addressed = mlx.reading = mlx.have_command = 0;
+    mlx.nframe = mlx.nread = 0;
+    mlx.in_transaction = 0;
+}
+
+static uint16_t mlx_word(uint8_t command) {
+    if (command < 0x20) {
+        uint16_t w = mlx.ram[command];
+        if (mlx.fault == FAULT_ERROR && command >= 0x06 && command <= 0x08) w |= 0x8000;
+        return w;
+    }
+    if (command < 0x40) return (command & 0x1F) == 0x0E ? MLX_ADDR : 0;  /* EEPROM: the SMBus address */
+    return 0xFFFF;                                                        /* not modelled */
+}
+
+static void mlx_ack(uint8_t addr) { avr_raise_irq(twi_in, avr_twi_irq_msg(TWI_COND_ACK, addr, 1)); }
+
+static void mlx_twi_hook(struct avr_irq_t *irq, uint32_t value, void *param) {
+    (void)irq;
+    (void)param;
+    avr_twi_msg_irq_t v;
+    v.u.v = value;
+    uint8_t msg = v.u.twi.msg, addr = v.u.twi.addr, data = v.u.twi.data;
+    if (msg & TWI_COND_STOP) {
+        if (mlx.reading && mlx.nread >= 3 && mlx.in_transaction) {
+            mlx.reads++;
+            mlx.last_cycles = avr->cycle - mlx.start_cycle;
+            memcpy(mlx.last_frame, mlx.frame, 3);
+            memcpy(mlx.last_frame + 3, mlx.out, 3);
+        }
+        mlx_forget();
+        return;
+    }
+    if (msg & TWI_COND_START) {  /* an address byte, after a START or a repeated START */
+        mlx.addressed = 0;
+        if (((addr >> 1) != MLX_ADDR && (addr >> 1) != 0) || mlx.fault == FAULT_NACK) return;  /* NACK */
+        if (!(addr & 1)) {  /* addr+W: a new command */
+            mlx.reading = mlx.have_command = 0;
+            mlx.nframe = 0;
+        } else {            /* addr+R: after the command, the word and its PEC */
+            mlx.reading = 1;
+            mlx.nread = 0;
+            if (mlx.nframe != 2) mlx.nframe = 0;  /* a read without a command first: no frame to cover */
+        }
+        if (mlx.nframe < 5) mlx.frame[mlx.nframe++] = addr;
+        if (mlx.reading) {
+            uint16_t w = mlx.have_command ? mlx_word(mlx.command) : 0xFFFF;
+            mlx.frame[3] = (uint8_t)(w & 0xFF);
+            mlx.frame[4] = (uint8_t)(w >> 8);
+            mlx.out[0] = mlx.frame[3];
+            mlx.out[1] = mlx.frame[4];
+            mlx.out[2] = smbus_pec(mlx.frame, 5);
+            if (mlx.fault == FAULT_PEC) mlx.out[1] ^= 0x40;  /* a flipped bit on the wire, after the PEC */
+        }
+        mlx.addressed = 1;
+        return mlx_ack(addr);
+    }
+    if (!mlx.addressed) return;
+    if ((msg & TWI_COND_WRITE) && !mlx.reading) {
+        if (!mlx.have_command) {
+            mlx.command = data;
+            mlx.have_command = 1;
+            if (mlx.nframe < 5) mlx.frame[mlx.nframe++] = data;
+        }
+        return mlx_ack(addr);
+    }
+    if ((msg & TWI_COND_READ) && mlx.reading) {
+        uint8_t b = mlx.nread < 3 ? mlx.out[mlx.nread] : 0xFF;
+        mlx.nread++;
+        avr_raise_irq(twi_in, avr_twi_irq_msg(TWI_COND_READ, addr, b));
+    }
+}
+
+/*
+ * Bus timing. simavr 1.6 sets the TWI status of every step (START, a byte with its ACK) after a fixed
+ * 0 or 9 us, whatever the bit rate (its avr_twi.c: "it cheats and uses one twi cycle == one usec"; a
+ * later simavr derives it from TWBR). After each write of TWCR, once simavr's own handler has scheduled
+ * the status (the TWI's only cycle timer, found by its parameter), this moves it to when the bus would
+ * be done: one SCL period for a START or repeated START, nine (8 bits and the ACK) for a byte, the SCL
+ * period being (16 + 2 TWBR 4^TWPS) CPU cycles (ATmega328P data sheet 21.5.2): 10 us at 100 kHz.
+ * The STOP is not delayed (simavr clears TWSTO at once). With the fault `hang` the status is cancelled
+ * instead: the step never completes, as on a bus whose SCL a part holds low.
+ */
+static uint8_t twcr_last;
+static avr_cycle_count_t twi_status_when;  /* when this code last scheduled the TWI's status */
+
+static void twi_bus_timing(void) {
+    avr_cycle_timer_slot_p t = avr->cycle_timers.timer;
+    while (t && t->param != (void *)twi) t = t->next;
+    if (!t || t->when == twi_status_when) return;  /* no status pending, or the one already timed */
+    avr_cycle_timer_t status_timer = t->timer;
+    if (mlx.fault == FAULT_HANG) {
+        avr_cycle_timer_cancel(avr, status_timer, twi);
+        return;
+    }
+    uint32_t scl = 16u + 2u * avr->data[twi->r_twbr] * (1u << (2 * avr_regbit_get(avr, twi->twps)));
+    uint8_t next = twi->next_twstate;
+    avr_cycle_count_t when = (next == 0x08 || next == 0x10) ? scl : 9u * scl;  /* START, REP START : byte */
+    avr_cycle_timer_register(avr, when, status_timer, twi);
+    twi_status_when = avr->cycle + when;
+}
+
+/* Every write of TWCR, after simavr's TWI handler: the bus time of a read, and the bus timing above. */
+static void twcr_hook(avr_t *a, avr_io_addr_t addr, uint8_t v, void *param) {
+    (void)a;
+    (void)addr;
+    (void)param;
+    int en = (v >> twi->twen.bit) & 1;
+    int sta = (v >> twi->twsta.bit) & 1, sta_before = (twcr_last >> twi->twsta.bit) & 1;
+    twcr_last = v;
+    if (!en) {
+        mlx_forget();  /* TWI off: whatever was on the bus is abandoned */
+    } else if (sta && !sta_before && !mlx.in_transaction) {
+        mlx.in_transaction = 1;
+        mlx.start_cycle = avr->cycle;
+    }
+    twi_bus_timing();
+}
+
+static int mlx_attach(void) {
+    for (avr_io_t *port = avr->io_port; port; port = port->next)
+        if (port->kind && !strcmp(port->kind, "twi")) twi = (avr_twi_t *)port;
+    if (!twi) return -1;
+    twi_in = avr_io_getirq(avr, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_INPUT);
+    avr_irq_t *out = avr_io_getirq(avr, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_OUTPUT);
+    if (!twi_in || !out) return -1;
+    avr_irq_register_notify(out, mlx_twi_hook, NULL);
+    avr_register_io_write(avr, twi->r_twcr, twcr_hook, NULL);
+    mlx.ram[MLX_RAM_TA] = mlx.ram[MLX_RAM_TOBJ1] = mlx_raw(2501);  /* 25.01 degC until told otherwise */
+    return 0;
 }
 
 /* ---- UART <-> pty ------------------------------------------------------------------------------- */
@@ -184,6 +397,9 @@ static void mcu_reset(uint64_t hold_ns) {
     rx_len = 0;
     tx_len = 0;
     for (int k = 0; k < N_AXES; k++) step_level[k] = 0;
+    mlx_forget();          /* the MCU's TWI starts afresh (the part keeps its temperatures and fault) */
+    twcr_last = 0;
+    twi_status_when = 0;
     boot_until = now_ns() + hold_ns;
 }
 
@@ -222,6 +438,29 @@ static void control(char *cmd) {
         if (ch < 0 || ch > 7 || mv < 0 || mv > 5500) return reply("err adc <0..7> <0..5500 mV>");
         avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC0 + ch), (uint32_t)mv);
         return reply("ok");
+    }
+    int obj, amb;
+    char what[16];
+    if (sscanf(cmd, "thermo %d %d", &obj, &amb) == 2) {
+        mlx.ram[MLX_RAM_TOBJ1] = mlx_raw(obj);
+        mlx.ram[MLX_RAM_TA] = mlx_raw(amb);
+        return reply("ok");
+    }
+    if (sscanf(cmd, "thermo-fault %15s", what) == 1) {
+        for (int f = 0; f < N_FAULTS; f++)
+            if (!strcmp(what, FAULT_NAME[f])) {
+                mlx.fault = f;
+                return reply("ok");
+            }
+        return reply("err thermo-fault pec|nack|error|hang|off");
+    }
+    if (!strcmp(cmd, "thermo?"))
+        return reply("thermo %d %d %s %" PRIu64 " %" PRIu64, mlx_centi(mlx.ram[MLX_RAM_TOBJ1]),
+                     mlx_centi(mlx.ram[MLX_RAM_TA]), FAULT_NAME[mlx.fault], mlx.reads, sim_ns(mlx.last_cycles) / 1000);
+    if (!strcmp(cmd, "thermo-frame?")) {
+        const uint8_t *f = mlx.last_frame;
+        if (!mlx.reads) return reply("frame -");
+        return reply("frame %02X %02X %02X %02X %02X %02X", f[0], f[1], f[2], f[3], f[4], f[5]);
     }
     if (!strcmp(cmd, "steps?"))
         return reply("steps %" PRId64 " %" PRId64 " %" PRId64, step_count[0], step_count[1], step_count[2]);
@@ -336,8 +575,12 @@ int main(int argc, char **argv) {
         avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ(DIR_PORT[k]), DIR_PIN[k]), dir_hook,
                                 (void *)(intptr_t)k);
     }
-    /* sensors start at 0 V (IR out of range, 0 degC) */
+    /* analog sensors start at 0 V (IR out of range) */
     for (int ch = 0; ch < 2; ch++) avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC0 + ch), 0);
+    if (mlx_attach() != 0) {
+        fprintf(stderr, "fgsim: simavr's atmega328p has no TWI to put the thermometer on\n");
+        return 1;
+    }
 
     open_pty();
     fcntl(STDIN_FILENO, F_SETFL, fcntl(STDIN_FILENO, F_GETFL) | O_NONBLOCK);

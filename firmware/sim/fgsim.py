@@ -2,8 +2,9 @@
 
 Starts ``firmware/sim/fgsim`` (the C harness) on ``firmware/build/flowgraph_fw.ino.elf``, building
 both first when they are missing or older than their sources, and talks to the harness's control
-channel (its stdin/stdout) to set analog inputs and read STEP pulse counts.  The board itself is
-reached like any serial port: ``serial.serial_for_url(sim.pty, baudrate=115200)``.
+channel (its stdin/stdout) to set analog inputs and the I2C thermometer (an emulated MLX90614, with
+fault injection) and read STEP pulse counts.  The board itself is reached like any serial port:
+``serial.serial_for_url(sim.pty, baudrate=115200)``.
 
 Installed as ``flowgraph_firmware.sim.fgsim`` (``firmware/`` is the package ``flowgraph_firmware``;
 the sources it builds from must be beside it, as in an editable install)::
@@ -18,9 +19,18 @@ Examples
 >>> missing()  # doctest: +SKIP
 >>> with EmulatedBoard() as board:  # doctest: +SKIP
 ...     board.set_adc(0, 1250)      # A0 at 1.25 V
+...     board.set_thermometer(31.5, 22.0)   # the MLX90614 sees 31.5 degC, its own case is at 22 degC
 ...     port = serial.serial_for_url(board.pty, baudrate=115200, timeout=1)
 ...     board.steps()
 (0, 0, 0)
+
+The MLX90614's PEC, as the firmware and the emulated part compute it: the data sheet's read of Tobj1
+at address 0x5A (0x3AD2, 28.01 degC) ends with the PEC 0x30:
+
+>>> hex(smbus_pec(bytes([0x5A << 1, 0x07, 0x5A << 1 | 1, 0xD2, 0x3A])))
+'0x30'
+>>> round(mlx90614_celsius(0x3AD2), 2)
+28.01
 """
 from __future__ import annotations
 
@@ -31,8 +41,10 @@ import subprocess
 import threading
 import time
 from pathlib import Path
+from typing import NamedTuple
 
-__all__ = ["FIRMWARE_DIR", "ELF", "HARNESS", "HarnessError", "missing", "build", "EmulatedBoard"]
+__all__ = ["FIRMWARE_DIR", "ELF", "HARNESS", "HarnessError", "missing", "build", "EmulatedBoard",
+           "Thermometer", "THERMOMETER_FAULTS", "smbus_pec", "mlx90614_celsius"]
 
 FIRMWARE_DIR = Path(__file__).resolve().parents[1]
 SKETCH_DIR = FIRMWARE_DIR / "flowgraph_fw"
@@ -42,6 +54,38 @@ HARNESS = FIRMWARE_DIR / "sim" / "fgsim"
 
 class HarnessError(RuntimeError):
     """The harness could not be built or started, or its control channel misbehaved."""
+
+
+#: what :meth:`EmulatedBoard.set_thermometer_fault` injects (``off`` clears it); see ``fgsim.c``
+THERMOMETER_FAULTS = ("pec", "nack", "error", "hang", "off")
+
+
+def smbus_pec(data: bytes) -> int:
+    """SMBus PEC: CRC-8, polynomial x^8 + x^2 + x + 1 (0x07), initial 0, MSB first, no final XOR.
+
+    For an MLX90614 read word it covers addr+W, command, addr+R, LSB and MSB (the address bytes as sent).
+    """
+    c = 0
+    for b in data:
+        c ^= b
+        for _ in range(8):
+            c = ((c << 1) ^ 0x07) & 0xFF if c & 0x80 else (c << 1) & 0xFF
+    return c
+
+
+def mlx90614_celsius(word: int) -> float:
+    """An MLX90614 temperature word (0.02 K per unit, bit 15 the error flag) in degC."""
+    return (word & 0x7FFF) * 0.02 - 273.15
+
+
+class Thermometer(NamedTuple):
+    """The emulated MLX90614's state (``thermo?``)."""
+
+    object_c: float      #: Tobj1 (RAM 0x07) as the part holds it (0.02 K steps)
+    ambient_c: float     #: Ta (RAM 0x06)
+    fault: str           #: the injected fault, ``off`` when none
+    reads: int           #: read-word transactions completed (PEC read, STOP)
+    last_read_us: int    #: the last one's bus time in emulated microseconds, START request to STOP
 
 
 def missing() -> str | None:
@@ -160,6 +204,34 @@ class EmulatedBoard:
     def set_adc(self, channel: int, millivolts: int) -> None:
         """Set analog input A<channel> to ``millivolts`` (0..5500)."""
         self.command(f"adc {int(channel)} {int(round(millivolts))}")
+
+    def set_thermometer(self, object_c: float, ambient_c: float) -> None:
+        """Set what the emulated MLX90614 measures: the object (RAM 0x07, Tobj1) and its own ambient
+        (RAM 0x06, Ta) temperature in degC, held to the nearest 0.02 K (within -273.15..382.19 degC)."""
+        self.command(f"thermo {int(round(object_c * 100))} {int(round(ambient_c * 100))}")
+
+    def set_thermometer_fault(self, fault: str | None) -> None:
+        """Inject a fault on the thermometer, or clear it (``None`` or ``"off"``).
+
+        ``pec``: a bit of every word arrives flipped, its PEC does not match; ``nack``: the part
+        acknowledges nothing (absent); ``error``: the temperatures come with bit 15, the part's error
+        flag, set; ``hang``: the bus is held, the TWI step under way never completes.
+        """
+        fault = "off" if fault is None else fault
+        if fault not in THERMOMETER_FAULTS:
+            raise ValueError(f"thermometer fault {fault!r}: one of {', '.join(THERMOMETER_FAULTS)}")
+        self.command(f"thermo-fault {fault}")
+
+    def thermometer(self) -> Thermometer:
+        """The emulated MLX90614's state: temperatures, fault, reads answered, the last read's bus time."""
+        f = self.command("thermo?").split()
+        return Thermometer(int(f[1]) / 100.0, int(f[2]) / 100.0, f[3], int(f[4]), int(f[5]))
+
+    def thermometer_frame(self) -> bytes | None:
+        """The last read word's six bytes as they went over the bus (addr+W, command, addr+R, LSB, MSB,
+        PEC), None before the first."""
+        f = self.command("thermo-frame?").split()[1:]
+        return None if f == ["-"] else bytes(int(b, 16) for b in f)
 
     def steps(self) -> tuple[int, int, int]:
         """STEP pulses counted per axis since start, signed by the DIR pin (high = +1)."""

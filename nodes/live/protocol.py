@@ -49,7 +49,7 @@ __all__ = [
     "AXES", "SEQ_MOD", "INT32_MIN", "INT32_MAX",
     "ERR_CHECKSUM", "ERR_UNKNOWN", "ERR_ARGS", "ERR_TOO_LONG", "ERR_NO_HANDSHAKE", "ERR_ESTOP",
     "ERR_VERSION", "ERR_MOVING", "ERR_POSITIONS_UNKNOWN", "ERROR_CODES",
-    "FLAG_MOVING", "FLAG_WATCHDOG", "FLAG_ESTOP", "FLAG_CLAMPED", "FLAG_POSITIONS_KNOWN",
+    "FLAG_MOVING", "FLAG_WATCHDOG", "FLAG_ESTOP", "FLAG_CLAMPED", "FLAG_POSITIONS_KNOWN", "FLAG_THERMOMETER_FAULT",
     "ProtocolError", "ChecksumError", "MalformedLine", "CommandError",
     "Reply", "Report", "Status", "Event", "Banner", "Message",
     "crc8", "xor8", "checksum", "frame", "command", "parse_line", "parse_command", "ok_line", "err_line",
@@ -83,6 +83,8 @@ ERROR_CODES = {
 }
 
 FLAG_MOVING, FLAG_WATCHDOG, FLAG_ESTOP, FLAG_CLAMPED, FLAG_POSITIONS_KNOWN = 1, 2, 4, 8, 16
+#: the thermometer's last read failed (or none yet): the temperature reported is the last good one
+FLAG_THERMOMETER_FAULT = 32
 
 # letter -> allowed argument counts
 ARGUMENTS = {"H": (1,), "T": (AXES,), "S": (0,), "R": (1,), "W": (1,), "L": (5,), "Z": (0,), "A": (AXES,),

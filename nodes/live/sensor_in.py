@@ -43,7 +43,7 @@ class SensorIn(Node):
     connect_timeout = Param(3.0, type=float, unit="s", doc="how long setup waits for the first handshake")
     scene = Param("", type=str, doc=SCENE_DOC)
     distance = Output(type=float, unit="m", doc="IR distance (0: out of range; nan: no report yet)")
-    temperature = Output(type=float, unit="degC", doc="temperature channel")
+    temperature = Output(type=float, unit="degC", doc="the IR thermometer's object temperature (MLX90614)")
     positions = Output(type="array", unit="steps", doc="motor positions of the three axes (int array)")
     flags = Output(type=int, doc="1 moving, 2 watchdog tripped, 4 emergency stop, 8 clamped, 16 positions known, "
                                  "32 thermometer fault (temperature is the last good reading)")
