@@ -269,6 +269,7 @@ def parse_scene(data: Any, filename: str = "<scene>", where: Any = None) -> Scen
         name = obj.get("name", f"object {i}")
         if not isinstance(name, str) or name in names:
             bad.add(f"name: expected a unique string, got {name!r}", path + ("name",))
+            name = f"object {i}"
         names.add(name)
         mesh = _shape(obj, base_dir, path, bad)
         scale = _vector(obj.get("scale", 1.0), 1, "scale", path + ("scale",), bad, positive=True)
