@@ -30,7 +30,8 @@ def test_example_validates(path, capsys):
     assert capsys.readouterr().out == f"{path}: ok\n"
 
 
-SLOW_EXAMPLES = {"stiffness_states.yaml", "strain_sweep.yaml", "live_strain.yaml"}   # 5 to 11 s each
+SLOW_EXAMPLES = {"stiffness_states.yaml", "strain_sweep.yaml", "live_strain.yaml",   # 5 to 30 s each
+                 "calibrate.yaml", "explore.yaml", "thermal_track.yaml", "track_trajectory.yaml", "contact_adapt.yaml"}
 
 
 @pytest.mark.parametrize("path", [pytest.param(p, marks=pytest.mark.slow) if p.name in SLOW_EXAMPLES else p

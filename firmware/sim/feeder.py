@@ -78,7 +78,7 @@ class SensorFeeder:
         if world is None:
             if scene is None:
                 scene = scene_from_obstacles(default_obstacles() if obstacles is None else obstacles, temperature)
-            world = World(scene, kinematics, noise=noise)
+            world = World(scene, kinematics, noise=noise, thermometer_period=0.05)
         self.world = world
         self.kin = world.kin
         self.temperature = world.scene.ambient

@@ -109,7 +109,7 @@ class MockBoard:
         if world is None:
             if scene is None:
                 scene = scene_from_obstacles(default_obstacles() if obstacles is None else obstacles, temperature)
-            world = World(scene, kinematics, noise=noise)
+            world = World(scene, kinematics, noise=noise, thermometer_period=0.05)
         self.world = world
         self.rate = float(rate)
         # A pty moves bytes at memory speed; a UART at baud / 10 bytes a second (8N1) each way.  The

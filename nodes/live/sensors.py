@@ -16,7 +16,7 @@ the mock board must report what the firmware would.
   ``cos(theta) ** 2`` (half sensitivity at 45 deg off axis, the data sheet's 90 deg FOV), and
   turned back into a temperature: ``T_obj = (sum w T^4 / sum w) ** (1/4)`` in kelvin (emissivity
   1).  Rays that meet nothing see the background at the ambient temperature.  The field is sampled
-  by a fixed Fibonacci spiral of ``rays`` directions (320: about 8 deg apart) over the cap (even in solid angle), cast
+  by a fixed Fibonacci spiral of ``rays`` directions (1000: about 4.5 deg apart) over the cap (even in solid angle), cast
   against the scene in one vectorised call.  Noise 0.02 degC RMS (the data sheet's typical),
   quantised to the part's 0.02 K.
 """
@@ -108,7 +108,7 @@ class MLX90614:
     """An MLX90614-type IR thermometer (see the module docstring)."""
 
     fov_deg: float = 90.0
-    rays: int = 320
+    rays: int = 1000
     max_off_axis_deg: float = 80.0
     noise_c: float = 0.02
     seed: int | None = 1

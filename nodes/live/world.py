@@ -30,6 +30,7 @@ pure-Python :class:`~flowgraph_nodes.live.mockboard.MockBoard` and the emulator'
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from typing import Any, Optional, Sequence
 
@@ -170,12 +171,16 @@ class World:
 
     def __init__(self, scene: Scene | None = None, kinematics: Kinematics | None = None, *,
                  sharp: SharpGP2Y0A21 | None = None, thermometer: MLX90614 | None = None,
-                 noise: bool = True) -> None:
+                 noise: bool = True, thermometer_period: float = 0.0) -> None:
         self.scene = default_scene() if scene is None else scene
         self.kin = kinematics or Kinematics()
         self.sharp = sharp or SharpGP2Y0A21()
         self.thermometer = thermometer or MLX90614()
         self.noise = noise
+        # the thermometer's own refresh (s): a board reads it every 50 ms, so a simulated one need not cast
+        # its field of rays more often than that (0: at every reading)
+        self.thermometer_period = float(thermometer_period)
+        self._temperature: tuple[float, float] | None = None     # (time, degC)
 
     @property
     def obstacles(self) -> list[Obstacle]:
@@ -210,7 +215,10 @@ class World:
         volts = float(self.sharp.volts(distance, noise=self.noise))
         from .sensors import firmware_distance_mm
         reported = float(firmware_distance_mm(volts)) / 1000.0
-        temp = self.thermometer.object_temperature(self.scene, tip, direction, noise=self.noise)
+        now = time.monotonic()
+        if self._temperature is None or now - self._temperature[0] >= self.thermometer_period:
+            self._temperature = (now, self.thermometer.object_temperature(self.scene, tip, direction, noise=self.noise))
+        temp = self._temperature[1]
         return Reading(distance, volts, reported, temp, self.scene.ambient, tip, direction, contact, c)
 
 
