@@ -56,6 +56,13 @@ nodes:
       ly: 0.06
       lz: 0.34
     in: {f: pose.frame, p: pose.position}
+  figure:
+    type: control.thermal_plot
+    doc: the README's tracking figure (the readings over the pose reached, temperature and off-axis angle by time)
+    params: {path: out/thermal_track, title: "Thermal tracking: scan, approach and track the lamp", every: 5,
+             background: true}
+    in: {time: clock.elapsed, yaw: pose.alpha, pitch: pose.beta, temperature: sense.temperature, mode: track.mode,
+         off_axis: off_axis.result}
   status_text:
     type: core.format
     params: {template: "{mode}: {t:.2f} degC, {off:.1f} deg off the lamp"}
@@ -69,4 +76,5 @@ outputs:
   temperature: sense.temperature
   scans: track.scans
   state: out.state
+  figure: figure.files
 run: {ticks: 1500, rate: 50}
