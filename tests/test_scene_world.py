@@ -264,3 +264,36 @@ def test_the_scene_load_node_feeds_the_physics_collide_goal(tmp_path):
     with g:
         g.solve()
         assert g.outputs["names"] == ["b"] and g.outputs["goal"] is not None
+
+
+# ------------------------------------------------------------------------------------------ command line
+SCENE_NODE = '''
+from flowgraph import Node, Output, Param
+
+class SceneParam(Node):
+    type_name = "scn.param"
+    scene = Param("", type=str)
+    name = Output(type=str)
+
+    def compute(self):
+        return self.params["scene"]
+'''
+
+
+def test_run_scene_sets_every_scene_param_to_the_absolute_path(tmp_path, capsys, monkeypatch):
+    """``--scene`` is a path as typed, from the working directory, not from the graph file's folder."""
+    from flowgraph.cli import main
+    (tmp_path / "scn.py").write_text(SCENE_NODE)
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "g.yaml").write_text("flowgraph: 1\nnodes:\n  a: {type: scn.param}\noutputs: {a: a.name}\n")
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "sub/g.yaml", "--nodes", "scn.py", "--scene", "rooms/lab.yaml"]) == 0
+    assert f"a = {tmp_path / 'rooms' / 'lab.yaml'}" in capsys.readouterr().out
+
+
+def test_the_mock_board_command_refuses_a_bad_scene_naming_its_line(tmp_path, capsys):
+    from flowgraph_nodes.live.mockboard import main as mock_board
+    bad = write(tmp_path, "scene: 1\nobjects:\n  - {name: w, box: [1, 1]}\n")
+    assert mock_board(["--scene", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert f"{bad}:3:" in err and "box" in err
