@@ -34,11 +34,15 @@ SLOW_EXAMPLES = {"stiffness_states.yaml", "strain_sweep.yaml", "live_strain.yaml
                  "calibrate.yaml", "explore.yaml", "thermal_track.yaml", "track_trajectory.yaml", "contact_adapt.yaml"}
 
 
+#: live graphs whose whole run (a minute of real time) tests/test_behaviours_live.py makes: here, their first ticks
+SHORTENED = {"explore.yaml": 300, "thermal_track.yaml": 300, "track_trajectory.yaml": 300, "contact_adapt.yaml": 150}
+
+
 @pytest.mark.parametrize("path", [pytest.param(p, marks=pytest.mark.slow) if p.name in SLOW_EXAMPLES else p
                                   for p in GRAPHS], ids=lambda p: p.name)
 def test_example_runs_without_node_errors(path, scratch):
     g = flowgraph.load(scratch / path.name)
-    ticks = g.spec.run.ticks or 1
+    ticks = min(g.spec.run.ticks or 1, SHORTENED.get(path.name, 1 << 62))
     g.run(ticks=ticks, dt=1.0 / g.spec.run.rate if g.spec.run.rate else None)   # unpaced: fast
     g.close()
     assert {nid: st.state for nid, st in g.problems.items()} == {}
