@@ -11,6 +11,9 @@
     flowgraph schema                              the JSON Schema of graph files
     flowgraph studio FILE [--device D] [--port N] [--host H] [--no-browser]
                                                   the graph on a browser canvas, running and editable
+    flowgraph sweep FILE [--grid GRID.yaml] [--executor E] [--out DIR] [--resume]
+                                                  the graph once per grid point, outputs in one table
+                                                  (see flowgraph.sweep)
     flowgraph COMMAND ...                         a plugin's command (entry points "flowgraph.commands")
 
 ``run --param-all NAME=VALUE`` sets the param ``NAME`` of every node that has one.  Plugins
@@ -471,6 +474,12 @@ def cmd_studio(args: argparse.Namespace) -> int:
                  nodes=args.nodes or (), param_all=_parse_param_all(args))
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import cmd_sweep as run
+
+    return run(args)
+
+
 def _port_number(text: str) -> int:
     try:
         value = int(text)
@@ -569,11 +578,25 @@ def build_parser() -> argparse.ArgumentParser:
     with_param_all(st)
     with_nodes(st)
     st.set_defaults(func=cmd_studio)
+
+    sw = sub.add_parser("sweep", help="run a graph once per point of a grid; its outputs in one table (CSV)")
+    sw.add_argument("file")
+    sw.add_argument("--grid", metavar="GRID.yaml", help="the grid file (default: the graph file's 'sweep:' section)")
+    sw.add_argument("--executor", metavar="E",
+                    help="serial, processes[:N] (default: every core), dask[:N] (a LocalCluster) or tcp://HOST:PORT")
+    sw.add_argument("--out", metavar="DIR", help="results folder (default: the sweep's 'out', else ./results)")
+    sw.add_argument("--resume", action="store_true", help="continue the sweep in --out: skip the points done")
+    sw.add_argument("--overwrite", action="store_true", help="start again, replacing the table in --out")
+    sw.add_argument("--set", action="append", metavar="ID.PORT=VALUE", help="set an input or param at every point")
+    sw.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary on stderr")
+    with_param_all(sw)
+    with_nodes(sw)
+    sw.set_defaults(func=cmd_sweep)
     return p
 
 
 COMMAND_GROUP = "flowgraph.commands"
-BUILTIN_COMMANDS = ("run", "validate", "nodes", "describe", "dot", "schema", "studio")
+BUILTIN_COMMANDS = ("run", "validate", "nodes", "describe", "dot", "schema", "studio", "sweep")
 
 
 def plugin_commands() -> dict[str, Any]:

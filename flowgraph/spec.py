@@ -89,6 +89,9 @@ class GraphSpec:
     #: the file's ``ui:`` section (``flowgraph studio``'s layout: positions, sliders, panels, groups) as
     #: plain data; its shape is checked by the schema, and the engine otherwise ignores it
     ui: dict[str, Any] = field(default_factory=dict)
+    #: the file's ``sweep:`` section (``flowgraph sweep``'s grid, executor and results folder) as plain
+    #: data; its shape is checked by the schema, its meaning by :mod:`flowgraph.sweep`
+    sweep: dict[str, Any] = field(default_factory=dict)
     path: str | None = None
     source: SourceMap | None = field(default=None, repr=False, compare=False)
 
@@ -132,6 +135,8 @@ class GraphSpec:
             data["outputs"] = {k: f"{w.node}.{w.port}" for k, w in self.outputs.items()}
         if self.run.ticks is not None or self.run.rate is not None:
             data["run"] = {"ticks": self.run.ticks, "rate": self.run.rate}
+        if self.sweep:
+            data["sweep"] = copy.deepcopy(self.sweep)
         if self.ui:
             data["ui"] = copy.deepcopy(self.ui)
         return data
@@ -192,7 +197,7 @@ def parse_graph(data: Any, source: SourceMap | None = None, path: str | None = N
                      description=data.get("description", "") or "",
                      run=RunSpec(None if run.get("ticks") is None else int(run["ticks"]),
                                  None if run.get("rate") is None else float(run["rate"])),
-                     ui=data.get("ui") or {}, path=path, source=source)
+                     ui=data.get("ui") or {}, sweep=data.get("sweep") or {}, path=path, source=source)
 
 
 def read_graph(source: str | os.PathLike[str], text: str | None = None) -> GraphSpec:

@@ -350,7 +350,7 @@ NODE = HEAD + "nodes:\n  a: {type: core.value}\n"
      "bad output 'a.value.x': expected 'node.port'", "outputs.r", 4, 14),
     (NODE + "nodez: {}\n",
      "unknown field 'nodez' in the graph file (expected one of: flowgraph, name, description, "
-     "nodes, outputs, run, ui); did you mean 'nodes'?", "nodez", 4, 1),
+     "nodes, outputs, run, sweep, ui); did you mean 'nodes'?", "nodez", 4, 1),
     (NODE + "  b: {type: x.y, Type: x.y}\n",
      "unknown field 'Type' in node 'b' (expected one of: type, params, in, doc); "
      "did you mean 'type'?", "nodes.b.Type", 4, 18),
