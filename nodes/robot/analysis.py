@@ -44,6 +44,7 @@ from flowgraph.node import Input, Node, Output, Param
 
 from ..core.progress import Progress
 from ..solver import single_threaded_blas
+from . import chunks as chunks_mod
 from .equilibrium import RobotSolver, RobotState, SolverCache
 from .ik import inverse
 from .model import TendonRobot
@@ -115,20 +116,16 @@ def _member_columns(robot: TendonRobot, members: str) -> tuple[np.ndarray, np.nd
     return sel, None, [f"{st.groups[i]} {names[i]}" for i in sel]
 
 
-def strain_sweep(solver: RobotSolver, alpha: np.ndarray, beta: np.ndarray, *, method: str = "ik",
-                 members: str = "cables", progress: Progress | None = None, tendon_radius: float | None = None,
-                 **ik: Any) -> SweepResult:
-    """Solve every (alpha, beta) of the grid (degrees) and record tendon and member strains (eps = dL / L)."""
+def _strain_points(solver: RobotSolver, a: np.ndarray, b: np.ndarray, *, method: str, members: str,
+                   progress: Progress | None, tendon_radius: float | None,
+                   ik: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Solve the points (a[k], b[k]) (degrees) in this order, each warm-started from the last:
+    (strains K x C, dL K x t, reachable K, angle error K)."""
     robot = solver.robot
     t = robot.tendon_count
     sel, groups, member_labels = _member_columns(robot, members)
-    labels = [f"L{i + 1}" for i in range(t)] + list(member_labels)
-    A, B = np.meshgrid(alpha, beta, indexing="ij")
-    A[1::2] = A[1::2, ::-1]                 # serpentine: each row starts next to where the last ended
-    B[1::2] = B[1::2, ::-1]
-    a, b = A.reshape(-1), B.reshape(-1)
     K = len(a)
-    out = np.full((K, len(labels)), np.nan)
+    out = np.full((K, t + len(member_labels)), np.nan)
     dls = np.full((K, t), np.nan)
     ok = np.zeros(K, bool)
     err = np.full(K, np.nan)
@@ -157,7 +154,103 @@ def strain_sweep(solver: RobotSolver, alpha: np.ndarray, beta: np.ndarray, *, me
             out[k, t:] = ms @ groups if groups is not None else ms
             if progress is not None:
                 progress.update()
+    return out, dls, ok, err
+
+
+def _strain_chunk(item: tuple[TendonRobot, np.ndarray, np.ndarray, dict[str, Any]]) -> tuple[np.ndarray, ...]:
+    """One chunk of a strain sweep on a worker: its own solver of the robot, its points in order."""
+    robot, a, b, options = item
+    return _strain_points(RobotSolver(robot), a, b, progress=None, **options)
+
+
+def strain_sweep(solver: RobotSolver, alpha: np.ndarray, beta: np.ndarray, *, method: str = "ik",
+                 members: str = "cables", progress: Progress | None = None, tendon_radius: float | None = None,
+                 executor: Any = None, chunks: int | None = None, **ik: Any) -> SweepResult:
+    """Solve every (alpha, beta) of the grid (degrees) and record tendon and member strains (eps = dL / L).
+
+    The grid is solved in serpentine order (rows of alpha; each row starts next to where the last
+    ended) so that each equilibrium warm-starts from its neighbour.  ``executor`` None: all of it
+    here, by ``solver``.  An executor (or its spec, see :func:`flowgraph.executors.get_executor`):
+    the serpentine path is cut into ``chunks`` contiguous pieces (default: a few per worker), each
+    solved on a worker from its own warm start (:mod:`flowgraph_nodes.robot.chunks`), and put back
+    in the same order; the results agree with the uncut sweep's to the IK's tolerance.
+    """
+    robot = solver.robot
+    t = robot.tendon_count
+    _, _, member_labels = _member_columns(robot, members)
+    if method not in ("ik", "constant_curvature"):
+        raise ValueError(f"param 'method': expected 'ik' or 'constant_curvature', got {method!r}")
+    labels = [f"L{i + 1}" for i in range(t)] + list(member_labels)
+    A, B = np.meshgrid(alpha, beta, indexing="ij")
+    A[1::2] = A[1::2, ::-1]                 # serpentine: each row starts next to where the last ended
+    B[1::2] = B[1::2, ::-1]
+    a, b = A.reshape(-1), B.reshape(-1)
+    options = {"method": method, "members": members, "tendon_radius": tendon_radius, "ik": dict(ik)}
+    if executor is None:
+        out, dls, ok, err = _strain_points(solver, a, b, progress=progress, **options)
+    else:
+        ex, owned = chunks_mod.resolve_executor(executor)
+        try:
+            parts = chunks_mod.split(len(a), chunks_mod.chunk_count(ex, len(a), chunks))
+            items = [(robot, a[s].copy(), b[s].copy(), options) for s in parts]
+            res = chunks_mod.run(ex, _strain_chunk, items, sizes=[s.stop - s.start for s in parts],
+                                 progress=progress, what="strain sweep",
+                                 describe=lambda i: _describe_points(a, b, parts[i]))
+        finally:
+            if owned:
+                ex.close()
+        C = len(labels)
+        out = chunks_mod.concat([r[0] for r in res], (0, C))
+        dls = chunks_mod.concat([r[1] for r in res], (0, t))
+        ok = chunks_mod.concat([r[2] for r in res], (0,)).astype(bool)
+        err = chunks_mod.concat([r[3] for r in res], (0,))
     return SweepResult(alpha=a, beta=b, strains=out, labels=labels, dL=dls, reachable=ok, angle_error=err)
+
+
+def _describe_points(a: np.ndarray, b: np.ndarray, s: slice) -> str:
+    """Which configurations a chunk holds: their indices and first and last (alpha, beta)."""
+    return (f"configurations {s.start}..{s.stop - 1}, (alpha, beta) = ({a[s.start]:g}, {b[s.start]:g}) .. "
+            f"({a[s.stop - 1]:g}, {b[s.stop - 1]:g}) deg")
+
+
+_EXECUTOR = Param("serial", type=str,
+                  doc="where the sweep runs: serial (here, one warm-started path), processes[:N], dask[:N] or "
+                      "tcp://HOST:PORT (a dask scheduler): the grid in chunks, each warm-started on a worker")
+
+
+class _Executors:
+    """A node's executor, opened for its spec on first use and kept until the spec changes or the node closes."""
+
+    def __init__(self) -> None:
+        self.spec: str | None = None
+        self.executor: Any = None
+
+    def get(self, spec: str) -> Any:
+        """None for serial (the node solves the sweep itself), else the executor of ``spec``."""
+        spec = (spec or "serial").strip()
+        if spec == "serial":
+            return None
+        if self.executor is None or spec != self.spec:
+            self.close()
+            from flowgraph.executors import get_executor
+
+            from flowgraph.errors import FlowgraphError
+
+            try:
+                self.executor = get_executor(spec)
+            except (ValueError, ImportError, FlowgraphError) as e:
+                raise ValueError(f"param 'executor': {e}") from e
+            self.spec = spec
+        return self.executor
+
+    def close(self) -> None:
+        if self.executor is not None:
+            ex, self.executor, self.spec = self.executor, None, None
+            ex.close()
+
+
+def _chunk_failed(e: "chunks_mod.ChunkError") -> ValueError:
+    return ValueError(str(e) + (f"\n{e.traceback.rstrip()}" if e.traceback else ""))
 
 
 class StrainSweep(Node):
@@ -174,6 +267,7 @@ class StrainSweep(Node):
     path = Param("", type=str, doc="CSV file to write (relative to the graph file); empty: none")
     progress = Param("auto", type=str, choices=("auto", "on", "off"), doc="progress bar on stderr (auto: on a terminal)")
     angle_tolerance = Param(0.1, type=float, unit="deg", doc="IK tolerance on the orientation")
+    executor = _EXECUTOR
 
     alpha = Output(type=np.ndarray, unit="deg", doc="yaw of each configuration (K)")
     beta = Output(type=np.ndarray, unit="deg", doc="pitch of each configuration (K)")
@@ -186,15 +280,23 @@ class StrainSweep(Node):
 
     def setup(self) -> None:
         self.solvers = SolverCache()
+        self.executors = _Executors()
+
+    def close(self) -> None:
+        self.executors.close()
 
     def compute(self, robot: TendonRobot) -> dict[str, Any]:
         p = self.params
         a, b = _grid(p["alpha_range"], "alpha_range"), _grid(p["beta_range"], "beta_range")
         solver = self.solvers.get(robot)
+        executor = self.executors.get(p["executor"])
         enabled = {"auto": None, "on": True, "off": False}[p["progress"]]
         with Progress(len(a) * len(b), f"{self.id or 'strain_sweep'}", enabled=enabled) as bar:
-            res = strain_sweep(solver, a, b, method=p["method"], members=p["members"], progress=bar,
-                               angle_tolerance=math.radians(p["angle_tolerance"]))
+            try:
+                res = strain_sweep(solver, a, b, method=p["method"], members=p["members"], progress=bar,
+                                   angle_tolerance=math.radians(p["angle_tolerance"]), executor=executor)
+            except chunks_mod.ChunkError as e:
+                raise _chunk_failed(e) from None
         filename = ""
         if p["path"]:
             filename = os.path.abspath(os.path.join(self.base_dir, os.path.expanduser(p["path"])))
@@ -364,18 +466,20 @@ class Workspace:
     HEADER = f"{'state':<16} {'pre mm':>9} {'reach mm':>9} {'radius mm':>9} {'angle deg':>9} {'samples':>7}"
 
 
-def sample_workspace(solver: RobotSolver, *, directions: int = 24, steps: int = 10,
-                     progress: Progress | None = None, name: str = "") -> Workspace:
-    """Sweep differential pulls along rays in the bending plane out to the travel and strain limits."""
+def _workspace_rays(solver: RobotSolver, directions: int, js: Any, steps: int,
+                    progress: Progress | None) -> tuple[list[np.ndarray], list[float], list[np.ndarray], int]:
+    """Rays j in ``js`` (of ``directions`` around the axis), each from the neutral pose out to the
+    limits: (tips, tilts, commands, rejected samples)."""
     robot = solver.robot
     lo, hi = robot.travel
     sig = robot.anchors[0]
     p0 = robot.neutral
+    tips: list[np.ndarray] = []
+    tilts: list[float] = []
+    cmds: list[np.ndarray] = []
+    rejected = 0
     with single_threaded_blas():
-        neutral = solver.solve(p0)
-        tips, tilts, cmds = [neutral.pose.position], [math.degrees(neutral.pose.tilt)], [p0]
-        rejected = 0
-        for j in range(directions):
+        for j in js:
             psi = 2 * math.pi * j / directions
             c = -np.cos(psi - sig)                      # dL per metre of pull magnitude
             # largest magnitude keeping every tendon within its travel
@@ -393,6 +497,55 @@ def sample_workspace(solver: RobotSolver, *, directions: int = 24, steps: int = 
                 cmds.append(p0 + m * c)
                 if progress is not None:
                     progress.update()
+    return tips, tilts, cmds, rejected
+
+
+def _workspace_chunk(item: tuple[TendonRobot, int, list[int], int]) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """One chunk of rays on a worker: its own solver of the robot."""
+    robot, directions, js, steps = item
+    tips, tilts, cmds, rejected = _workspace_rays(RobotSolver(robot), directions, js, steps, None)
+    t = robot.tendon_count
+    return (np.array(tips).reshape(-1, 3), np.array(tilts, float), np.array(cmds).reshape(-1, t), rejected)
+
+
+def sample_workspace(solver: RobotSolver, *, directions: int = 24, steps: int = 10,
+                     progress: Progress | None = None, name: str = "", executor: Any = None,
+                     chunks: int | None = None) -> Workspace:
+    """Sweep differential pulls along rays in the bending plane out to the travel and strain limits.
+
+    Every ray starts from the neutral pose.  ``executor`` None: all of them here, by ``solver``; an
+    executor (or its spec): the rays in ``chunks`` contiguous groups (default: a few per worker),
+    each solved on a worker (:mod:`flowgraph_nodes.robot.chunks`), put back in order.
+    """
+    robot = solver.robot
+    p0 = robot.neutral
+    with single_threaded_blas():
+        neutral = solver.solve(p0)
+    tips, tilts, cmds = [neutral.pose.position], [math.degrees(neutral.pose.tilt)], [p0]
+    if executor is None:
+        more_tips, more_tilts, more_cmds, rejected = _workspace_rays(solver, directions, range(directions), steps,
+                                                                     progress)
+        tips += more_tips
+        tilts += more_tilts
+        cmds += more_cmds
+    else:
+        ex, owned = chunks_mod.resolve_executor(executor)
+        try:
+            parts = chunks_mod.split(directions, chunks_mod.chunk_count(ex, directions, chunks))
+            items = [(robot, directions, list(range(s.start, s.stop)), steps) for s in parts]
+            res = chunks_mod.run(ex, _workspace_chunk, items,
+                                 sizes=[(s.stop - s.start) * steps for s in parts], progress=progress,
+                                 what="workspace", describe=lambda i: f"rays {parts[i].start}..{parts[i].stop - 1} "
+                                                                      f"of {directions}")
+        finally:
+            if owned:
+                ex.close()
+        rejected = 0
+        for r_tips, r_tilts, r_cmds, r_rejected in res:
+            tips += list(r_tips)
+            tilts += [float(v) for v in r_tilts]
+            cmds += list(r_cmds)
+            rejected += int(r_rejected)
     T = np.array(tips)
     return Workspace(name=name, pretension=robot.pretension, tips=T, tilts=np.array(tilts), dL=np.array(cmds),
                      reach=float(np.linalg.norm(T, axis=1).max()), radius=float(np.hypot(T[:, 0], T[:, 1]).max()),
@@ -408,6 +561,7 @@ class WorkspaceNode(Node):
     steps = Param(10, type=int, doc="samples along each ray, out to the limits")
     name = Param("", type=str, doc="the state's name (default: the robot's)")
     progress = Param("auto", type=str, choices=("auto", "on", "off"), doc="progress bar on stderr")
+    executor = _EXECUTOR
 
     workspace = Output(type=dict, doc="the samples and numbers, for plot.workspace")
     tips = Output(type=np.ndarray, unit="m", doc="K x 3 end-effector positions (base frame)")
@@ -418,16 +572,24 @@ class WorkspaceNode(Node):
 
     def setup(self) -> None:
         self.solvers = SolverCache()
+        self.executors = _Executors()
+
+    def close(self) -> None:
+        self.executors.close()
 
     def compute(self, robot: TendonRobot) -> dict[str, Any]:
         p = self.params
         if p["directions"] < 1 or p["steps"] < 1:
             raise ValueError("params 'directions' and 'steps' must be >= 1")
         solver = self.solvers.get(robot)
+        executor = self.executors.get(p["executor"])
         enabled = {"auto": None, "on": True, "off": False}[p["progress"]]
         with Progress(p["directions"] * p["steps"], self.id or "workspace", enabled=enabled) as bar:
-            ws = sample_workspace(solver, directions=p["directions"], steps=p["steps"], progress=bar,
-                                  name=p["name"] or robot.name)
+            try:
+                ws = sample_workspace(solver, directions=p["directions"], steps=p["steps"], progress=bar,
+                                      name=p["name"] or robot.name, executor=executor)
+            except chunks_mod.ChunkError as e:
+                raise _chunk_failed(e) from None
         return {"workspace": ws.as_dict(), "tips": ws.tips, "reach": ws.reach, "radius": ws.radius, "angle": ws.angle,
                 "table": Workspace.HEADER + "\n" + ws.row()}
 
