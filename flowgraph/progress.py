@@ -1,6 +1,6 @@
 """The engine's progress bar (for ``flowgraph sweep``): count, rate and ETA on stderr.
 
-The node library has its own (``flowgraph_nodes.core.progress``); the engine imports no node
+The node library has its own (in its core package, for nodes); the engine imports no node
 library, so this is its small twin, with a rate and a note of failures.  On a terminal it redraws
 one line at most every ``interval`` seconds; elsewhere (a log file, CI) it prints a plain line at
 most every ``log_every`` seconds and at the end, so a long run's log still shows how far it got.
