@@ -242,12 +242,7 @@ class ForcePlot(Node):
     def _report_background(self) -> None:
         if self._writer is None:
             return
-        failure, warnings = self._writer.report()
-        if self._writer.results:
-            self._files = self._writer.results[-1]
-            self._writes += len(self._writer.results)
-            self._writer.results.clear()
-        for message in warnings:
-            self.warn(message)
-        if failure is not None:
-            raise RuntimeError(f"writing {self._target} in the background failed: {failure}") from failure
+        done = self._writer.collect(self.warn, self._target)
+        if done:
+            self._files = done[-1]
+            self._writes += len(done)

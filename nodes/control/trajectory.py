@@ -799,14 +799,9 @@ class Deviation(Node):
     def _report_background(self) -> None:
         if self._writer is None:
             return
-        failure, warnings = self._writer.report()
-        if self._writer.results:
-            self._files = self._writer.results[-1]
-            self._writer.results.clear()
-        for message in warnings:
-            self.warn(message)
-        if failure is not None:
-            raise RuntimeError(f"writing {self._figure or self._csv} in the background failed: {failure}") from failure
+        done = self._writer.collect(self.warn, self._figure or self._csv)
+        if done:
+            self._files = done[-1]
 
     def close(self) -> None:
         if getattr(self, "_unwritten", False) and (self._figure or self._csv) and self._series.n:

@@ -306,14 +306,9 @@ class ExploreMap(Node):
         """The worker's results, warnings and failure since the last call, as this node's own."""
         if self._writer is None:
             return
-        failure, warnings = self._writer.report()
-        if self._writer.results:
-            self._files = self._files[:1] + self._writer.results[-1]
-            self._writer.results.clear()
-        for message in warnings:
-            self.warn(message)
-        if failure is not None:
-            raise RuntimeError(f"writing {self._stem}.ply/.glb/.png in the background failed: {failure}") from failure
+        done = self._writer.collect(self.warn, f"{self._stem}.ply/.glb/.png")
+        if done:
+            self._files = self._files[:1] + done[-1]
 
 
 def _param_errors(make: Any) -> Any:

@@ -34,6 +34,17 @@ from flowgraph.worker import start_worker, stop_worker
 __all__ = ["BackgroundWriter", "ProcessWriter"]
 
 
+def _collect(writer: Any, results: list[Any], warn: Callable[[str], None], what: str) -> list[Any]:
+    """What :meth:`BackgroundWriter.collect` and :meth:`ProcessWriter.collect` share."""
+    failure, warnings = writer.report()
+    done, results[:] = list(results), []
+    for message in warnings:
+        warn(message)
+    if failure is not None:
+        raise RuntimeError(f"writing {what} in the background failed: {failure}") from failure
+    return done
+
+
 class BackgroundWriter:
     """Runs ``draw(job)`` for the newest submitted job in a worker thread started on the first submit.
 
@@ -64,6 +75,11 @@ class BackgroundWriter:
             self._thread = threading.Thread(target=self._run, name=self._name, daemon=True)
             self._thread.start()
         self._wake.set()
+
+    def collect(self, warn: Callable[[str], None], what: str) -> list[Any]:
+        """Pass the drawings' warnings since the last call to ``warn``, raise their failure (naming
+        ``what``) as the node's own; what the drawings returned (a thread's: nothing)."""
+        return _collect(self, [], warn, what)
 
     def report(self) -> tuple[BaseException | None, list[str]]:
         """The latest failure (or None) and the warnings of the drawings since the last report."""
@@ -157,6 +173,11 @@ class ProcessWriter:
             self._conn, self._process = start_worker(f"{__name__}:_process_worker", self._draw, nice=10)
         self._waiting = job
         self._pump(block=False)
+
+    def collect(self, warn: Callable[[str], None], what: str) -> list[Any]:
+        """Pass the drawings' warnings since the last call to ``warn``, raise their failure (naming
+        ``what``) as the node's own; what the drawings finished since then returned, oldest first."""
+        return _collect(self, self.results, warn, what)
 
     def report(self) -> tuple[BaseException | None, list[str]]:
         """The latest failure (or None) and the warnings of the drawings since the last report."""

@@ -177,15 +177,10 @@ class Strain(Node):
         """The background drawings' warnings and failure since the last call, as this node's own."""
         if self._writer is None:
             return
-        failure, warnings = self._writer.report()
-        if isinstance(self._writer, ProcessWriter) and self._writer.results:
-            self._files = self._writer.results[-1]
-            self.writes += len(self._writer.results)
-            self._writer.results.clear()
-        for message in warnings:
-            self.warn(message)
-        if failure is not None:
-            raise RuntimeError(f"writing {self._target} in the background failed: {failure}") from failure
+        done = self._writer.collect(self.warn, self._target)
+        if done:
+            self._files = done[-1]
+            self.writes += len(done)
 
     def _render(self, a: np.ndarray, b: np.ndarray, s: np.ndarray, names: list[str], *, current: bool) -> None:
         fig = strain_figure(a, b, s, names, title=self.params["title"] or None, units=self.params["units"],
