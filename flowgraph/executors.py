@@ -386,22 +386,34 @@ class DaskExecutor:
                 blob = repr((initializer, initargs)).encode()
             token = hashlib.sha1(blob).hexdigest()
         results: list[Any] = [None] * len(items)
-        futures = {}
-        for i, item in enumerate(items):
-            fut = self._client.submit(_dask_call, fn, initializer, initargs, token, i, item, pure=False,
-                                      key=f"flowgraph-item-{token[:8] or 'x'}-{i}-{os.urandom(4).hex()}")
-            futures[fut] = i
+
+        def submit(i: int) -> Any:
+            return self._client.submit(_dask_call, fn, initializer, initargs, token, i, items[i], pure=False,
+                                       key=f"flowgraph-item-{token[:8] or 'x'}-{i}-{os.urandom(4).hex()}")
+
+        def outcome(i: int, fut: Any) -> Any:
+            try:
+                return fut.result()
+            except Exception as exc:  # noqa: BLE001
+                if type(exc).__name__ == "KilledWorker":
+                    return ItemError(i, "WorkerDied", f"the worker process died running this item ({exc})")
+                return _error(i, exc)
+
+        futures = {submit(i): i for i in range(len(items))}
+        suspects: list[int] = []
         try:
             for fut in as_completed(list(futures)):
                 i = futures[fut]
-                try:
-                    r = fut.result()
-                except Exception as exc:  # noqa: BLE001
-                    if type(exc).__name__ == "KilledWorker":
-                        r = ItemError(i, "WorkerDied", f"the worker process died running this item ({exc})")
-                    else:
-                        r = _error(i, exc)
-                _deliver(results, on_result, i, r)
+                r = outcome(i, fut)
+                if isinstance(r, ItemError) and r.type_name == "WorkerDied":
+                    suspects.append(i)      # maybe only queued on the worker another item killed: alone again
+                else:
+                    _deliver(results, on_result, i, r)
+            # each suspect runs again by itself, so an item that shared a dying worker is not blamed for it
+            for i in sorted(suspects):
+                fut = submit(i)
+                futures[fut] = i
+                _deliver(results, on_result, i, outcome(i, fut))
         except BaseException:
             self._client.cancel(list(futures))
             raise
