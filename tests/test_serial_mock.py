@@ -18,7 +18,7 @@ from flowgraph_nodes.live import protocol as sp
 from flowgraph_nodes.live.link import Link, LinkError, VersionMismatch
 from flowgraph_nodes.live.mockboard import Axis, Kinematics, MockBoard
 from flowgraph_nodes.live.sharing import shared_links
-from flowgraph_nodes.live.world import _moller_trumbore, raycast
+from flowgraph_nodes.live.world import raycast
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -390,13 +390,15 @@ def test_graph_version_mismatch_is_a_node_error(monkeypatch):
 
 
 # -- the sensor model and the CLI -------------------------------------------------------------------
-def test_raycast_agrees_with_moller_trumbore():
+def test_raycast_agrees_with_the_sphere_it_approximates():
     import trimesh
     mesh = trimesh.creation.icosphere(subdivisions=2, radius=0.2)
     mesh.apply_translation([0, 0, 0.6])
     origin, direction = np.zeros(3), np.array([0.1, 0.0, 1.0]) / math.hypot(0.1, 1.0)
     d = raycast(mesh, origin, direction)
-    assert d == pytest.approx(_moller_trumbore(np.asarray(mesh.triangles), origin, direction))
+    b = direction @ np.array([0, 0, 0.6])          # the true sphere: t = b - sqrt(b^2 - |c|^2 + r^2)
+    exact = b - math.sqrt(b * b - 0.36 + 0.04)
+    assert exact <= d <= exact * 1.02                 # the facets lie just inside the sphere
     assert 0.39 < d < 0.42
     assert raycast(mesh, origin, [1.0, 0.0, 0.0]) == math.inf
 

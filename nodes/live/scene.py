@@ -123,10 +123,20 @@ class Scene:
 
     def flowgraph_preview(self) -> dict[str, Any]:
         """The objects as meshes for ``flowgraph studio``'s viewport (base frame, m)."""
-        meshes = [{"vertices": np.asarray(o.mesh.vertices, float).tolist(), "faces": np.asarray(o.mesh.faces).tolist()}
-                  for o in self.objects]
+        meshes = [mesh_preview(o.mesh) for o in self.objects]
         return {"points": [], "segments": [], "fixed": [], "plates": [], "rays": [], "meshes": meshes,
                 "value_name": None, "units": ""}
+
+
+#: meshes with more faces than this are previewed as their bounding box
+PREVIEW_FACES = 20_000
+
+
+def mesh_preview(mesh: Any) -> dict[str, Any]:
+    """A mesh as the studio's viewport draws it: vertices and faces (a big one as its bounding box)."""
+    if len(mesh.faces) > PREVIEW_FACES:
+        mesh = mesh.bounding_box
+    return {"vertices": np.asarray(mesh.vertices, float).tolist(), "faces": np.asarray(mesh.faces).tolist()}
 
 
 def ray_triangles(tris: np.ndarray, origins: np.ndarray, directions: np.ndarray,

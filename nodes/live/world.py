@@ -16,8 +16,8 @@ pure-Python :class:`~flowgraph_nodes.live.mockboard.MockBoard` and the emulator'
   toward the shortened tendon) and the arc length is ``length + m``.  The tip lies at
   ``(r (1 - cos theta) cos phi, r (1 - cos theta) sin phi, r sin theta)`` with ``r = s / theta``;
   the sensor looks along the tip tangent ``(sin theta cos phi, sin theta sin phi, cos theta)``.
-- **IR ray**: from the tip along the tangent against the obstacle meshes (trimesh's ray query
-  when it works here, else a vectorised Moller-Trumbore in numpy).  Default obstacle: a 1 m
+- **IR ray**: from the tip along the tangent against the obstacle meshes (the scene's compiled
+  Moller-Trumbore, :func:`~.scene.ray_triangles`).  Default obstacle: a 1 m
   square plate 0.45 m above the base.  An obstacle may carry a temperature (a warm target).
 - **The world** (:class:`World`): the arm, a :class:`~.scene.Scene` and the sensors of
   :mod:`.sensors` together, so the mock board and the emulator's feeder ask one object what the
@@ -37,10 +37,10 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from ..robot.curvature import arc_frame, arc_position, fit_tendons
-from .scene import Scene, default_scene, scene_from_obstacles
-from .sensors import MLX90614, SharpGP2Y0A21
+from .scene import Scene, default_scene, mesh_preview, ray_triangles, scene_from_obstacles
+from .sensors import MLX90614, SharpGP2Y0A21, firmware_distance_mm
 
-__all__ = ["Kinematics", "Obstacle", "SensorView", "World", "Reading", "raycast", "nearest_obstacle", "default_obstacles",
+__all__ = ["Kinematics", "Obstacle", "SensorView", "World", "Reading", "raycast", "default_obstacles",
            "load_obstacle"]
 
 #: an obstacle: a mesh (``trimesh.Trimesh``) and its temperature in degC (None: ambient)
@@ -88,61 +88,17 @@ class Kinematics:
         return arc_position(u * theta, phi, u * arc)
 
 
-def _moller_trumbore(tris: np.ndarray, origin: np.ndarray, direction: np.ndarray) -> float:
-    """Distance along a ray to the nearest triangle (inf if none); tris is (n, 3, 3)."""
-    v0, v1, v2 = tris[:, 0], tris[:, 1], tris[:, 2]
-    e1, e2 = v1 - v0, v2 - v0
-    p = np.cross(direction, e2)
-    det = np.einsum("ij,ij->i", e1, p)
-    ok = np.abs(det) > 1e-12
-    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-    t = origin - v0
-    u = np.einsum("ij,ij->i", t, p) * inv
-    q = np.cross(t, e1)
-    v = (q @ direction) * inv
-    dist = np.einsum("ij,ij->i", e2, q) * inv
-    hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (dist > 1e-9)
-    return float(dist[hit].min()) if hit.any() else math.inf
-
-
-_TRIMESH_RAY_WORKS: bool | None = None
-
-
 def raycast(mesh: Any, origin: Sequence[float], direction: Sequence[float]) -> float:
     """Distance from ``origin`` along unit ``direction`` to ``mesh`` (a trimesh.Trimesh); inf if missed.
 
-    Uses ``mesh.ray.intersects_location`` when trimesh's ray module works on this machine (it
-    needs rtree for its triangle tree), else the same query in numpy (Moller-Trumbore).
+    The scene's ray query (:func:`~.scene.ray_triangles`), for one mesh and one ray.
 
     >>> import trimesh
     >>> raycast(trimesh.creation.box((1, 1, 0.1)), [0, 0, -1], [0, 0, 1])
     0.95
     """
-    global _TRIMESH_RAY_WORKS
-    o = np.asarray(origin, float)
-    d = np.asarray(direction, float)
-    if _TRIMESH_RAY_WORKS is not False:
-        try:
-            locs, _, _ = mesh.ray.intersects_location([o], [d])
-            _TRIMESH_RAY_WORKS = True
-            if len(locs) == 0:
-                return math.inf
-            return round(float(np.min((np.asarray(locs) - o) @ d)), 12)
-        except ImportError:          # rtree / embree missing: fall back once, for good
-            _TRIMESH_RAY_WORKS = False
-    return round(_moller_trumbore(np.asarray(mesh.triangles, float), o, d), 12)
-
-
-def nearest_obstacle(kin: Kinematics, obstacles: Sequence[Obstacle],
-                     steps: Sequence[float]) -> tuple[float, float | None]:
-    """Distance along the IR ray from the tip pose to the nearest obstacle (inf if none), and its temperature."""
-    origin, direction = kin.tip(steps)
-    best, temp = math.inf, None
-    for mesh, t in obstacles:
-        d = raycast(mesh, origin, direction)
-        if d < best:
-            best, temp = d, t
-    return best, temp
+    dist, _ = ray_triangles(np.asarray(mesh.triangles, float), np.asarray(origin, float), np.asarray(direction, float))
+    return float(dist[0])
 
 
 @dataclass(frozen=True)
@@ -213,7 +169,6 @@ class World:
         d, _ = self.scene.raycast(tip, direction)
         distance = float(d[0])
         volts = float(self.sharp.volts(distance, noise=self.noise))
-        from .sensors import firmware_distance_mm
         reported = float(firmware_distance_mm(volts)) / 1000.0
         now = time.monotonic()
         if self._temperature is None or now - self._temperature[0] >= self.thermometer_period:
@@ -238,10 +193,6 @@ def load_obstacle(spec: str) -> Obstacle:
     return mesh, (float(temp) if temp else None)
 
 
-#: meshes with more faces than this are previewed as their bounding box
-_PREVIEW_FACES = 20_000
-
-
 @dataclass(frozen=True, eq=False)
 class SensorView:
     """What the IR sensor sees, for viewers: the ray from the tip (the host's model of the arm, from
@@ -261,12 +212,6 @@ class SensorView:
         rays = []
         if math.isfinite(self.distance) and self.distance > 0:
             rays.append({"from": tip.tolist(), "to": (tip + self.distance * direction).tolist()})
-        meshes = []
-        for mesh, _ in self.obstacles:
-            faces = np.asarray(mesh.faces)
-            if len(faces) > _PREVIEW_FACES:
-                mesh = mesh.bounding_box
-                faces = np.asarray(mesh.faces)
-            meshes.append({"vertices": np.asarray(mesh.vertices, float).tolist(), "faces": faces.tolist()})
+        meshes = [mesh_preview(mesh) for mesh, _ in self.obstacles]
         return {"points": [tip.tolist()], "segments": [], "fixed": [], "plates": [], "rays": rays,
                 "meshes": meshes, "value_name": None, "units": ""}
