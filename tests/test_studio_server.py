@@ -91,12 +91,25 @@ def copy_graph(tmp_path: Path, name: str) -> Path:
 
 
 async def connect(client, **kw):
-    return await client.ws_connect(f"/ws?token={TOKEN}", **kw)
+    ws = await client.ws_connect(f"/ws?token={TOKEN}", **kw)
+    _BACKLOG.pop(id(ws), None)        # an earlier connection's leftovers, under a reused id
+    return ws
+
+
+#: per connection, the messages opening() passed over (ticks that came before the catalogue), read first
+_BACKLOG: dict[int, list[dict[str, Any]]] = {}
 
 
 async def receive(ws, want: Callable[[dict[str, Any]], bool], timeout: float = 10.0,
                   seen: list[dict[str, Any]] | None = None) -> dict[str, Any]:
     """The next message for which ``want`` is true (the others go to ``seen``)."""
+    backlog = _BACKLOG.get(id(ws), [])
+    while backlog:
+        data = backlog.pop(0)
+        if want(data):
+            return data
+        if seen is not None:
+            seen.append(data)
     deadline = time.monotonic() + timeout
     while True:
         left = deadline - time.monotonic()
@@ -115,9 +128,14 @@ async def opening(ws, seen: list[dict[str, Any]] | None = None) -> tuple[dict[st
     """The registry and the first graph message (the graph comes first: the catalogue may still be
     loading); the ticks that came between go to ``seen``."""
     got: dict[str, dict[str, Any]] = {}
+    skipped: list[dict[str, Any]] = []
     while len(got) < 2:
-        m = await receive(ws, lambda m: m["type"] in ("registry", "graph") and m["type"] not in got, seen=seen)
+        m = await receive(ws, lambda m: m["type"] in ("registry", "graph") and m["type"] not in got, seen=skipped)
         got[m["type"]] = m
+    if seen is not None:
+        seen.extend(skipped)
+    else:                     # a tick sent before the catalogue is not sent again: the next receive reads it
+        _BACKLOG[id(ws)] = skipped
     return got["registry"], got["graph"]
 
 
