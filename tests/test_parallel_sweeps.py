@@ -77,9 +77,26 @@ def test_split_is_contiguous_balanced_and_complete():
             sizes = [x.stop - x.start for x in s]
             assert min(sizes) >= 1 and max(sizes) - min(sizes) <= 1
     assert chunks.split(0, 3) == []
-    assert chunks.chunk_count(get_executor("serial"), 200) == chunks.CHUNKS_PER_WORKER
+    assert chunks.plan(get_executor("serial"), 10, 3) == chunks.split(10, 3)
     with pytest.raises(ValueError, match="chunks"):
-        chunks.chunk_count(get_executor("serial"), 10, 0)
+        chunks.plan(get_executor("serial"), 10, 0)
+
+
+def test_guided_chunks_shrink_to_a_floor_and_cover_the_path():
+    """Decreasing sizes (so the workers finish together), none below the floor but the last, a bounded count."""
+    for n in (1, 2, 7, 24, 200, 1000):
+        for workers in (1, 2, 3, 8):
+            s = chunks.guided(n, workers)
+            assert s[0].start == 0 and s[-1].stop == n
+            assert all(a.stop == b.start for a, b in zip(s, s[1:]))
+            sizes = [x.stop - x.start for x in s]
+            assert min(sizes) >= 1
+            assert all(a >= b for a, b in zip(sizes[:-1], sizes[1:-1]))      # the last may be a remainder
+            floor = math.ceil(n / (chunks.GUIDED_FLOOR * workers))
+            assert all(x >= floor for x in sizes[:-1])
+            assert len(s) <= chunks.GUIDED_FLOOR * workers + 1
+            assert sizes[0] <= math.ceil(n / (chunks.GUIDED_SHARE * workers)) or sizes[0] == floor
+    assert [x.stop - x.start for x in chunks.plan(get_executor("serial"), 200)] == [100, 50, 25, 25]
 
 
 @pytest.mark.parametrize("which", list(executors()))

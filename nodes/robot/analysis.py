@@ -171,8 +171,8 @@ def strain_sweep(solver: RobotSolver, alpha: np.ndarray, beta: np.ndarray, *, me
     The grid is solved in serpentine order (rows of alpha; each row starts next to where the last
     ended) so that each equilibrium warm-starts from its neighbour.  ``executor`` None: all of it
     here, by ``solver``.  An executor (or its spec, see :func:`flowgraph.executors.get_executor`):
-    the serpentine path is cut into ``chunks`` contiguous pieces (default: a few per worker), each
-    solved on a worker from its own warm start (:mod:`flowgraph_nodes.robot.chunks`), and put back
+    the serpentine path is cut into ``chunks`` equal contiguous pieces (default: chunks of decreasing
+    size, :func:`~flowgraph_nodes.robot.chunks.guided`), each solved on a worker from its own warm start (:mod:`flowgraph_nodes.robot.chunks`), and put back
     in the same order; the results agree with the uncut sweep's to the IK's tolerance.
     """
     robot = solver.robot
@@ -191,7 +191,7 @@ def strain_sweep(solver: RobotSolver, alpha: np.ndarray, beta: np.ndarray, *, me
     else:
         ex, owned = chunks_mod.resolve_executor(executor)
         try:
-            parts = chunks_mod.split(len(a), chunks_mod.chunk_count(ex, len(a), chunks))
+            parts = chunks_mod.plan(ex, len(a), chunks)
             items = [(robot, a[s].copy(), b[s].copy(), options) for s in parts]
             res = chunks_mod.run(ex, _strain_chunk, items, sizes=[s.stop - s.start for s in parts],
                                  progress=progress, what="strain sweep",
@@ -514,8 +514,8 @@ def sample_workspace(solver: RobotSolver, *, directions: int = 24, steps: int = 
     """Sweep differential pulls along rays in the bending plane out to the travel and strain limits.
 
     Every ray starts from the neutral pose.  ``executor`` None: all of them here, by ``solver``; an
-    executor (or its spec): the rays in ``chunks`` contiguous groups (default: a few per worker),
-    each solved on a worker (:mod:`flowgraph_nodes.robot.chunks`), put back in order.
+    executor (or its spec): the rays in ``chunks`` equal contiguous groups (default: groups of decreasing size,
+    :func:`~flowgraph_nodes.robot.chunks.guided`), each solved on a worker (:mod:`flowgraph_nodes.robot.chunks`), put back in order.
     """
     robot = solver.robot
     p0 = robot.neutral
@@ -531,7 +531,7 @@ def sample_workspace(solver: RobotSolver, *, directions: int = 24, steps: int = 
     else:
         ex, owned = chunks_mod.resolve_executor(executor)
         try:
-            parts = chunks_mod.split(directions, chunks_mod.chunk_count(ex, directions, chunks))
+            parts = chunks_mod.plan(ex, directions, chunks)
             items = [(robot, directions, list(range(s.start, s.stop)), steps) for s in parts]
             res = chunks_mod.run(ex, _workspace_chunk, items,
                                  sizes=[(s.stop - s.start) * steps for s in parts], progress=progress,

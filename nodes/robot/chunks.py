@@ -4,14 +4,22 @@ Design
 ------
 A sweep (``analysis.strain_sweep``, ``analysis.workspace``) is a path of points solved one after the
 other, each equilibrium warm-started from its neighbour.  On an executor
-(:func:`flowgraph.executors.get_executor`) the path is cut into contiguous chunks (:func:`split`: a few
-per worker, so that an uneven chunk does not leave a worker idle); each chunk is solved by a
-module-level function on a worker with a fresh :class:`~flowgraph_nodes.robot.equilibrium.RobotSolver`
+(:func:`flowgraph.executors.get_executor`) the path is cut into contiguous chunks (:func:`plan`); each
+chunk is solved by a module-level function on a worker with a fresh :class:`~flowgraph_nodes.robot.equilibrium.RobotSolver`
 of the robot it receives (the robot is a small picklable value, a few kB, and goes with every
 chunk: no state is kept between chunks, so the result of a chunk depends only on the chunk), from its
 own warm start and in the path's order inside the chunk; the results come back in the original order
 (:func:`run`).  Worker setup (the imports, which load the compiled kernels) happens once per worker
 in :func:`init_worker`.  A chunk that fails becomes a :class:`ChunkError` naming the chunk.
+
+How the path is cut (:func:`guided`): the points' costs are not known beforehand (a point near a limit
+takes more IK iterations), so equal chunks, one or two per worker, leave a worker idle while another
+finishes a dear chunk: with four equal chunks on two workers, the 200-point sweep of ``bench/sweep.py``
+could reach at most 1.74x by its equilibrium solves.  Chunks of decreasing size instead (guided
+self-scheduling, as OpenMP's ``schedule(guided)``: each chunk a share of what remains, down to a
+floor) keep the workers busy to the end, and a chunk's cold start costs about one point's work
+(measured: 7.4 solves against 4.1 for a warm point), so the nine chunks cost 1 % more work: at most
+1.93x by the same count.  An explicit ``chunks`` count cuts equal chunks instead.
 
 The executor that runs the chunks changes nothing in the numbers: ``serial``, ``processes`` and
 ``dask`` give the same results for the same chunks.  Against one uncut serial sweep, only the warm
@@ -24,12 +32,13 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-__all__ = ["ChunkError", "split", "chunk_count", "init_worker", "run", "resolve_executor", "CHUNKS_PER_WORKER"]
+__all__ = ["ChunkError", "split", "guided", "plan", "init_worker", "run", "resolve_executor"]
 
-# chunks per worker: enough that one slow chunk does not leave the other workers idle, few enough that
-# the chunks' cold first points (no neighbour to warm-start from) cost little.  Measured on the 200-point
-# sweep of bench/sweep.py: the total work is 1.00x the uncut path's with 2 chunks, 1.08x with 4, 1.2x with 8.
-CHUNKS_PER_WORKER = 2
+# guided chunks: each takes 1 / (SHARE * workers) of the points that remain, and none is smaller than
+# 1 / (FLOOR * workers) of all of them (a floor, so that cold starts stay few: nine chunks of 200 points on
+# two workers)
+GUIDED_SHARE = 2
+GUIDED_FLOOR = 8
 
 
 class ChunkError(RuntimeError):
@@ -55,13 +64,33 @@ def split(n: int, parts: int) -> list[slice]:
     return [slice(edges[i], edges[i + 1]) for i in range(parts)]
 
 
-def chunk_count(executor: Any, n: int, chunks: int | None = None, per_worker: int = CHUNKS_PER_WORKER) -> int:
-    """How many chunks for ``n`` points: ``chunks`` if given, else ``per_worker`` per worker (at most n)."""
+def guided(n: int, workers: int) -> list[slice]:
+    """Contiguous slices of ``range(n)`` of decreasing size, for ``workers`` workers taking them in order:
+    each ``ceil(remaining / (GUIDED_SHARE * workers))`` points, at least ``ceil(n / (GUIDED_FLOOR *
+    workers))`` (the last one may be smaller).
+
+    >>> [s.stop - s.start for s in guided(200, 2)]
+    [50, 38, 28, 21, 16, 13, 13, 13, 8]
+    """
+    n, workers = int(n), max(1, int(workers))
+    floor = max(1, -(-n // (GUIDED_FLOOR * workers)))
+    out: list[slice] = []
+    start = 0
+    while start < n:
+        size = min(n - start, max(floor, -(-(n - start) // (GUIDED_SHARE * workers))))
+        out.append(slice(start, start + size))
+        start += size
+    return out
+
+
+def plan(executor: Any, n: int, chunks: int | None = None) -> list[slice]:
+    """The chunks of an ``n``-point path on ``executor``: ``chunks`` equal ones if given, else
+    :func:`guided` chunks for the executor's workers."""
     if chunks is None:
-        chunks = max(1, int(getattr(executor, "workers", 1) or 1)) * per_worker
+        return guided(n, int(getattr(executor, "workers", 1) or 1))
     if int(chunks) < 1:
         raise ValueError(f"chunks: expected at least 1, got {chunks!r}")
-    return max(1, min(int(chunks), int(n)))
+    return split(n, int(chunks))
 
 
 def init_worker(robot: Any = None) -> None:
