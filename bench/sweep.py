@@ -105,8 +105,8 @@ def main(argv: list[str] | None = None) -> int:
     points = na * nb
     robot = build_robot()
     cores = default_workers()
-    print(f"strain sweep: {points} points (spine n=3 m=3, IK to each (alpha, beta)), {repeats} to {max_rounds} rounds, "
-          f"{cores} cores")
+    print(f"strain sweep: {points} points (spine n=3 m=3, IK to each (alpha, beta)), {repeats} to {max_rounds} "
+          f"rounds, {cores} cores")
 
     contenders: dict[str, object] = {"serial": None}
     startup: dict[str, float] = {}

@@ -172,8 +172,8 @@ def strain_sweep(solver: RobotSolver, alpha: np.ndarray, beta: np.ndarray, *, me
     ended) so that each equilibrium warm-starts from its neighbour.  ``executor`` None: all of it
     here, by ``solver``.  An executor (or its spec, see :func:`flowgraph.executors.get_executor`):
     the serpentine path is cut into ``chunks`` equal contiguous pieces (default: chunks of decreasing
-    size, :func:`~flowgraph_nodes.robot.chunks.guided`), each solved on a worker from its own warm start (:mod:`flowgraph_nodes.robot.chunks`), and put back
-    in the same order; the results agree with the uncut sweep's to the IK's tolerance.
+    size, :func:`~flowgraph_nodes.robot.chunks.guided`), each solved on a worker from its own warm
+    start (:mod:`flowgraph_nodes.robot.chunks`), and put back in the same order; the results agree with the uncut sweep's to the IK's tolerance.
     """
     robot = solver.robot
     t = robot.tendon_count
@@ -514,8 +514,9 @@ def sample_workspace(solver: RobotSolver, *, directions: int = 24, steps: int = 
     """Sweep differential pulls along rays in the bending plane out to the travel and strain limits.
 
     Every ray starts from the neutral pose.  ``executor`` None: all of them here, by ``solver``; an
-    executor (or its spec): the rays in ``chunks`` equal contiguous groups (default: groups of decreasing size,
-    :func:`~flowgraph_nodes.robot.chunks.guided`), each solved on a worker (:mod:`flowgraph_nodes.robot.chunks`), put back in order.
+    executor (or its spec): the rays in ``chunks`` equal contiguous groups (default: groups of
+    decreasing size, :func:`~flowgraph_nodes.robot.chunks.guided`), each solved on a worker
+    (:mod:`flowgraph_nodes.robot.chunks`), put back in order.
     """
     robot = solver.robot
     p0 = robot.neutral
