@@ -3,14 +3,15 @@
 Design
 ------
 A sweep (``analysis.strain_sweep``, ``analysis.workspace``) is a path of points solved one after the
-other, each equilibrium warm-started from its neighbour.  On an executor
+other, each equilibrium warm-started from its neighbour. On an executor
 (:func:`flowgraph.executors.get_executor`) the path is cut into contiguous chunks (:func:`plan`); each
 chunk is solved by a module-level function on a worker with a fresh
-:class:`~flowgraph_nodes.robot.equilibrium.RobotSolver` of the robot it receives (the robot is a
-small picklable value, a few kB, and goes with every chunk: no state is kept between chunks, so the result of a chunk depends only on the chunk), from its
-own warm start and in the path's order inside the chunk; the results come back in the original order
-(:func:`run`).  Worker setup (the imports, which load the compiled kernels) happens once per worker
-in :func:`init_worker`.  A chunk that fails becomes a :class:`ChunkError` naming the chunk.
+:class:`~flowgraph_nodes.robot.equilibrium.RobotSolver` of the robot it receives (the robot is a small
+picklable value, a few kB, and goes with every chunk: no state is kept between chunks, so the result of
+a chunk depends only on the chunk), from its own warm start and in the path's order inside the chunk;
+the results come back in the original order (:func:`run`). Worker setup (the imports, which load the
+compiled kernels) happens once per worker in :func:`init_worker`. A chunk that fails becomes a
+:class:`ChunkError` naming the chunk.
 
 How the path is cut (:func:`guided`): the points' costs are not known beforehand (a point near a limit
 takes more IK iterations), so equal chunks, one or two per worker, leave a worker idle while another
