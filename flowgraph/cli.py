@@ -365,7 +365,12 @@ def cmd_validate(args: argparse.Namespace) -> int:
     bad = 0
     for path in args.files:
         try:
-            resolve(read_graph(path), registry)
+            spec = read_graph(path)
+            resolved = resolve(spec, registry)
+            if spec.sweep:      # its targets and values too, as `flowgraph sweep` would check them first
+                from .sweep import check_targets, grid_from_data
+                check_targets(grid_from_data(spec.sweep, spec.source, filename=spec.filename, prefix=("sweep",),
+                                             base_dir=spec.base_dir), resolved)
         except GraphValidationError as exc:
             _print_errors(exc)
             bad += 1

@@ -374,7 +374,7 @@ class _Resolver:
         for pname, p in nt.params.items():
             if pname in ns.params:
                 try:
-                    params[pname] = _check_param(p, ns.params[pname])
+                    params[pname] = check_param(p, ns.params[pname])
                 except ValueError as exc:
                     self.err(f"node {nid!r} ({ns.type}): param {pname!r}: {exc}", "nodes", nid, "params", pname)
                     bad_params = True
@@ -517,7 +517,8 @@ def _plugin_hint(type_name: str, folder: str | None, limit: int = 200) -> str:
     return ""
 
 
-def _check_param(p: Param, value: Any) -> Any:
+def check_param(p: Param, value: Any) -> Any:
+    """A param's value checked against its type and choices, and converted (ValueError naming the expectation)."""
     value = p.port_type.coerce(value)
     if p.choices is not None and value not in p.choices:
         raise ValueError(f"expected one of {', '.join(repr(c) for c in p.choices)}, got {value!r}")

@@ -234,7 +234,10 @@ def load_grid(path: str | os.PathLike[str], text: str | None = None) -> Grid:
 
 
 def check_targets(grid: Grid, resolved: Sequence[Any]) -> None:
-    """Every target is a param or an unwired input of the graph; else located errors in the grid."""
+    """Every target is a param or an unwired input of the graph, and every point's value fits its type
+    (and a param's choices); else located errors in the grid (file, line, field)."""
+    from .spec import check_param
+
     by_id = {rn.id: rn for rn in resolved}
     errors = []
     paths: list[tuple] = []
@@ -243,6 +246,7 @@ def check_targets(grid: Grid, resolved: Sequence[Any]) -> None:
             paths.extend((t, ("points", i, t)) for t in p)
     else:
         paths = [(t, ("params", t)) for t in grid.targets]
+    settable: dict[str, Callable[[Any], Any]] = {}
     for target, path in paths:
         nid, _, port = target.partition(".")
         rn = by_id.get(nid)
@@ -254,12 +258,45 @@ def check_targets(grid: Grid, resolved: Sequence[Any]) -> None:
         elif port in rn.wires:
             errors.append(_err(grid, f"{target} is wired from {rn.wires[port]}; a sweep sets params and unwired "
                                      f"inputs only", *path, key=True))
-        elif port not in rn.inputs and port not in rn.type.params:
+        elif port in rn.type.params:
+            settable[target] = lambda v, p=rn.type.params[port]: check_param(p, v)
+        elif port in rn.inputs:
+            settable[target] = rn.inputs[port].port_type.coerce
+        else:
             known = ", ".join(sorted(set(rn.inputs) - set(rn.wires) | set(rn.type.params))) or "none"
             errors.append(_err(grid, f"node {nid!r} has no input or param {port!r} (settable: {known})",
                                *path, key=True))
+    if grid.kind == "list":
+        values = [(t, v, ("points", i, t)) for i, p in enumerate(grid.points) for t, v in p.items()]
+    elif grid.kind == "product":     # each distinct value once, located at its place in the list
+        values = []
+        for t in grid.targets:
+            firsts: dict[str, Any] = {}
+            for p in grid.points:
+                firsts.setdefault(_freeze_key(p[t]), p[t])
+            values += [(t, v, ("params", t, i)) for i, v in enumerate(firsts.values())]
+    else:   # lhs: numbers within the ranges given; their type is checked on the range's ends
+        values = [(t, p[t], ("params", t)) for p in grid.points[:1] for t in grid.targets]
+    reported: set[str] = set()
+    for target, value, path in values:
+        check = settable.get(target)
+        if check is None:
+            continue
+        try:
+            check(value)
+        except ValueError as exc:
+            if grid.kind == "lhs" and target in reported:
+                continue
+            reported.add(target)
+            errors.append(_err(grid, f"{target}: {exc}", *path))
     if errors:
+        errors.sort(key=lambda e: (e.location.line, e.location.col))
         raise GraphValidationError(errors)
+
+
+def _freeze_key(value: Any) -> str:
+    """A value as a hashable key (the grid's values come from YAML: JSON-able)."""
+    return json.dumps(value, sort_keys=True, default=str)
 
 
 # --- the worker side: one graph per worker process, one point per call --------------------------------

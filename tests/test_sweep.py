@@ -161,6 +161,36 @@ def test_sweep_section_is_in_the_schema_with_located_errors(project, capsys):
     assert rc == 1 and ":10:3:" in err and "exector" in err and "sweep.exector" in err
 
 
+def test_a_value_of_the_wrong_type_is_located_before_any_point_runs(project, capsys):
+    """Checked against the param's type before the sweep starts: nothing is computed, nothing written."""
+    (project / "grid.yaml").write_text("grid: product\nparams:\n  a.value: [1, 2]\n  w.path: [out/a.txt, 3]\n")
+    rc, _, err = cli(capsys, "sweep", project / "g.yaml", "--grid", project / "grid.yaml", "--nodes",
+                     project / "plugin.py", "--out", project / "res", "--executor", "serial")
+    assert rc == 2, err
+    assert f"{project / 'grid.yaml'}:4:" in err and "w.path: expected str, got 3" in err, err
+    assert ":4:23:" in err and "[params.w.path[1]]" in err
+    assert not (project / "res" / "table.csv").exists()
+    (project / "list.yaml").write_text("grid: list\npoints:\n  - {a.value: 1}\n  - {w.path: [3]}\n")
+    rc, _, err = cli(capsys, "sweep", project / "g.yaml", "--grid", project / "list.yaml", "--nodes",
+                     project / "plugin.py", "--out", project / "res2", "--executor", "serial")
+    assert rc == 2 and f"{project / 'list.yaml'}:4:" in err and "[points[1].w.path]" in err, err
+
+
+def test_validate_checks_a_sweep_sections_targets_and_values(project, capsys):
+    (project / "s.yaml").write_text(GRAPH + "sweep:\n  grid: product\n  params:\n    a.value: [1, 2]\n"
+                                            "    c.k: [1]\n    b.x: [2]\n")
+    rc, _, err = cli(capsys, "validate", project / "s.yaml", "--nodes", project / "plugin.py")
+    assert rc == 1
+    assert ":11:5: no node 'c'" in err, err
+    assert ":12:5:" in err and "b.x is wired from a.value" in err, err
+    (project / "t.yaml").write_text(GRAPH + "sweep:\n  grid: lhs\n  samples: 3\n  params:\n"
+                                            "    w.path: {min: 0, max: 1}\n")
+    rc, _, err = cli(capsys, "validate", project / "t.yaml", "--nodes", project / "plugin.py")
+    assert rc == 1 and ":11:" in err and "w.path: expected str" in err, err
+    (project / "u.yaml").write_text(GRAPH + "sweep:\n  grid: product\n  params: {a.value: [1, 2.5]}\n")
+    assert cli(capsys, "validate", project / "u.yaml", "--nodes", project / "plugin.py")[0] == 0
+
+
 # --- running --------------------------------------------------------------------------------------
 
 def test_serial_sweep_table_errors_and_files(project, capsys):
