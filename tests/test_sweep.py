@@ -210,6 +210,30 @@ def test_serial_sweep_table_errors_and_files(project, capsys):
     assert not (project / "out").exists()
 
 
+def test_parquet_table_is_the_csv_typed(project, capsys):
+    """table.parquet: the same rows and columns as table.csv, numbers as numbers, a failed point's outputs null,
+    a column of mixed types as text."""
+    pq = pytest.importorskip("pyarrow.parquet")
+    (project / "grid.yaml").write_text("grid: list\npoints:\n  - {a.value: 1, b.k: 1}\n  - {a.value: 2.5, b.k: 3}\n"
+                                       "  - {a.value: 2, b.k: 4}\n  - {a.value: 2, b.k: zero}\n")
+    res = project / "res"
+    rc, _, err = cli(capsys, "sweep", project / "g.yaml", "--grid", project / "grid.yaml", "--nodes",
+                     project / "plugin.py", "--out", res, "--executor", "serial")
+    assert rc == 1 and "and table.parquet" in err, err
+    rows = read_rows(res / "table.csv")
+    table = pq.read_table(res / "table.parquet")
+    assert table.column_names == list(rows[0]) and table.num_rows == len(rows) == 4
+    cols = table.to_pydict()
+    assert cols["point"] == [0, 1, 2, 3] and str(table.schema.field("point").type) == "int64"
+    assert cols["a.value"] == [1.0, 2.5, 2.0, 2.0] and str(table.schema.field("a.value").type) == "double"
+    assert cols["b.k"] == ["1", "3", "4", "zero"]                      # numbers and text: kept as text
+    assert cols["r"][0] == -0.5 and cols["r"][2] == 8.0 and cols["r"][1] is None and cols["r"][3] is None
+    assert [bool(e) for e in cols["error"]] == [False, True, False, True]
+    assert cols["error"] == [r["error"] for r in rows] and cols["folder"] == [r["folder"] for r in rows]
+    assert [float(r["seconds"]) for r in rows] == pytest.approx(cols["seconds"])
+    assert not any(p.name.endswith(".tmp") for p in res.iterdir())
+
+
 def test_a_failing_point_is_recorded_and_the_rest_finish(project, capsys):
     (project / "grid.yaml").write_text("grid: product\nparams:\n  b.k: [1, 3, 4]\n")
     rc, _, err = cli(capsys, "sweep", project / "g.yaml", "--grid", project / "grid.yaml", "--nodes",
