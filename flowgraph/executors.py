@@ -31,7 +31,8 @@ The contract of :meth:`Executor.map`:
 >>> ex.close()
 
 The process executor uses :class:`concurrent.futures.ProcessPoolExecutor` with the ``spawn`` start method
-(a fresh interpreter per worker: never a fork of a process that may run threads).  It keeps at most one
+(a fresh interpreter per worker: never a fork of a process that may run threads).  A worker ends by
+itself within half a second when the process that started it dies (SIGKILL included).  It keeps at most one
 item in flight per worker, so when a worker dies the items that may have killed it are the few in flight;
 each of those is retried alone in a one-worker pool of its own (so a second death is that item's, and no
 innocent item shares its fate), and the rest go on in a rebuilt pool.
@@ -107,9 +108,31 @@ def _error(index: int, exc: BaseException, prefix: str = "") -> ItemError:
 _INIT_FAILURE: ItemError | None = None
 
 
-def _init_worker(initializer: Callable[..., None] | None, initargs: tuple) -> None:
-    """A process worker's initializer: the user's, with its failure kept (not raised: that breaks the pool)."""
+#: how often a process worker looks whether the process that started it is still there (s)
+PARENT_WATCH_PERIOD = 0.5
+
+
+def _watch_parent(parent: int, period: float = PARENT_WATCH_PERIOD) -> None:
+    """End this worker when ``parent`` is gone (it is then reparented): a sweep killed with SIGKILL leaves
+    no orphan computing an item nobody will read.  A thread polling ``getppid`` rather than Linux's
+    ``PR_SET_PDEATHSIG``, which fires when the *thread* that spawned the worker ends, not its process."""
+    import threading
+    import time
+
+    def watch() -> None:
+        while True:
+            time.sleep(period)
+            if os.getppid() != parent:
+                os._exit(3)
+
+    threading.Thread(target=watch, name="flowgraph-parent-watch", daemon=True).start()
+
+
+def _init_worker(parent: int, initializer: Callable[..., None] | None, initargs: tuple) -> None:
+    """A process worker's initializer: watch the parent, then the user's initializer, with its failure kept
+    (not raised: that breaks the pool)."""
     global _INIT_FAILURE
+    _watch_parent(parent)
     _INIT_FAILURE = None
     if initializer is None:
         return
@@ -232,7 +255,8 @@ class ProcessExecutor:
         self._init: tuple | None = None
 
     def _new_pool(self, n: int, init: tuple) -> ProcessPoolExecutor:
-        return ProcessPoolExecutor(max_workers=n, mp_context=self._ctx, initializer=_init_worker, initargs=init)
+        return ProcessPoolExecutor(max_workers=n, mp_context=self._ctx, initializer=_init_worker,
+                                   initargs=(os.getpid(), *init))
 
     def _pool_for(self, init: tuple) -> ProcessPoolExecutor:
         if self._pool is not None and self._init is not None and _same_init(self._init, init):

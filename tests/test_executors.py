@@ -109,6 +109,72 @@ def test_processes_worker_that_dies_is_retried_once_then_an_item_error():
         assert ex.map(die_on_three, [1, 2]) == [-1, -2]
 
 
+_ORPHAN_SCRIPT = """
+import os, sys, time
+from flowgraph.executors import ProcessExecutor
+
+def hold(folder):
+    with open(os.path.join(folder, f"worker-{os.getpid()}"), "w") as fh:
+        fh.write("started")
+    time.sleep(120)
+    return 0
+
+if __name__ == "__main__":
+    with ProcessExecutor(2) as ex:
+        ex.map(hold, [sys.argv[1]] * 2)
+"""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:        # a zombie (dead, not yet reaped by init) counts as gone
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads /proc")
+def test_workers_end_when_the_sweep_that_started_them_is_killed(tmp_path):
+    """SIGKILL the parent while its workers hold a long item: the workers end by themselves, in about the
+    watch period, instead of computing on as orphans."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = tmp_path / "orphans.py"
+    script.write_text(_ORPHAN_SCRIPT)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")])}
+    parent = subprocess.Popen([sys.executable, str(script), str(tmp_path)], env=env, cwd=tmp_path)
+    try:
+        deadline = time.monotonic() + 60
+        while len(list(tmp_path.glob("worker-*"))) < 2:
+            assert time.monotonic() < deadline, "the workers did not start"
+            assert parent.poll() is None, "the parent ended early"
+            time.sleep(0.05)
+        workers = [int(p.name.split("-")[1]) for p in tmp_path.glob("worker-*")]
+        assert all(_alive(w) for w in workers)
+        parent.send_signal(signal.SIGKILL)
+        parent.wait(10)
+        deadline = time.monotonic() + 10          # the watch period is 0.5 s; the items would sleep 120 s
+        while any(_alive(w) for w in workers):
+            assert time.monotonic() < deadline, f"orphaned workers still running: {workers}"
+            time.sleep(0.05)
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+        for p in tmp_path.glob("worker-*"):
+            try:
+                os.kill(int(p.name.split("-")[1]), signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+
 @pytest.fixture(scope="module")
 def dask_executor():
     pytest.importorskip("dask.distributed")
