@@ -1,9 +1,8 @@
-"""The engine's progress bar (for ``flowgraph sweep``): count, rate and ETA on stderr.
+"""The progress bar of long work (``flowgraph sweep``, and nodes' sweeps and tables): count, rate and ETA.
 
-The node library has its own (in its core package, for nodes); the engine imports no node
-library, so this is its small twin, with a rate and a note of failures.  On a terminal it redraws
-one line at most every ``interval`` seconds; elsewhere (a log file, CI) it prints a plain line at
-most every ``log_every`` seconds and at the end, so a long run's log still shows how far it got.
+On a terminal it redraws one line at most every ``interval`` seconds; elsewhere (a log file, CI) it
+prints a plain line at most every ``log_every`` seconds and at the end, so a long run's log still
+shows how far it got.  Failures are counted apart (``update(failed=1)``).
 
 >>> import io
 >>> out = io.StringIO()
@@ -39,17 +38,19 @@ def format_seconds(s: float) -> str:
 class Progress:
     """``bar = Progress(total, "sweep"); bar.update(); ...; bar.close()``.
 
-    ``enabled`` None: a bar when the stream is a terminal, plain log lines otherwise;
-    False: nothing.  ``done`` counts items finished before this run (a resumed sweep): they
-    show in the count, not in the rate.
+    ``enabled`` None or True: a bar when the stream is a terminal, plain log lines otherwise;
+    False: nothing.  ``tty`` overrides what the stream says of itself (True: draw the bar on any
+    stream).  ``done`` counts items finished before this run (a resumed sweep): they show in the
+    count, not in the rate.
     """
 
     def __init__(self, total: int, label: str = "", *, done: int = 0, enabled: bool | None = None,
-                 stream: TextIO | None = None, width: int = 24, interval: float = 0.1, log_every: float = 10.0):
+                 stream: TextIO | None = None, width: int = 24, interval: float = 0.1, log_every: float = 10.0,
+                 tty: bool | None = None):
         self.total = max(int(total), 0)
         self.label = label
         self.stream = stream if stream is not None else sys.stderr
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)()) if tty is None else bool(tty)
         self.enabled = True if enabled is None else bool(enabled)
         self.width = width
         self.interval = interval if self.tty else log_every

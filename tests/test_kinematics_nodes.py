@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import flowgraph
-from flowgraph_nodes.core.progress import Progress
+from flowgraph.progress import Progress
 from flowgraph_nodes.robot.equilibrium import RobotSolver
 from flowgraph_nodes.robot.ik import inverse
 from flowgraph_nodes.robot.model import TendonRobot
@@ -174,14 +174,18 @@ outputs: {ok: ik.reachable, msg: ik.message}
     assert g.problems["strict"].state == "error" and "unreachable" in g.problems["strict"].message
 
 
-def test_progress_bar_draws_on_a_terminal_only():
+def test_progress_bar_draws_on_a_terminal_and_logs_plain_lines_elsewhere():
     out = io.StringIO()
-    with Progress(3, "sweep", enabled=True, stream=out, interval=0.0) as bar:
+    with Progress(3, "sweep", stream=out, interval=0.0, tty=True) as bar:
         for _ in range(3):
             bar.update()
     text = out.getvalue()
     assert "\rsweep [" in text and "3/3" in text and text.endswith("\n")
-    quiet = io.StringIO()
-    with Progress(3, "sweep", stream=quiet) as bar:        # StringIO is not a terminal
+    log = io.StringIO()
+    with Progress(3, "sweep", stream=log) as bar:          # StringIO is not a terminal: one plain line at the end
         bar.update(3)
-    assert quiet.getvalue() == ""
+    assert "\r" not in log.getvalue() and log.getvalue().count("\n") == 1 and "3/3" in log.getvalue()
+    off = io.StringIO()
+    with Progress(3, "sweep", stream=off, enabled=False) as bar:
+        bar.update(3)
+    assert off.getvalue() == ""

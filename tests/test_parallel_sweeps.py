@@ -15,7 +15,7 @@ import pytest
 
 import flowgraph
 from flowgraph.executors import get_executor
-from flowgraph_nodes.core.progress import Progress
+from flowgraph.progress import Progress
 from flowgraph_nodes.robot import chunks
 from flowgraph_nodes.robot.analysis import sample_workspace, strain_sweep
 from flowgraph_nodes.robot.equilibrium import RobotSolver, equilibrate
@@ -168,10 +168,10 @@ def test_a_strain_limited_workspace_rejects_the_same_samples(robot, processes):
 
 def test_progress_advances_by_chunks(robot, processes):
     out = io.StringIO()
-    with Progress(25, "sweep", enabled=True, stream=out, interval=0.0) as bar:
+    with Progress(25, "sweep", stream=out, interval=0.0, tty=True) as bar:
         strain_sweep(RobotSolver(robot), GRID, GRID, angle_tolerance=TOL, executor=processes, chunks=5,
                      progress=bar)
-    assert bar.count == 25 and bar.draws == 5                    # one draw per finished chunk of 5
+    assert bar.count == 25 and bar.draws == 5 + 1        # one draw per finished chunk of 5, one at close
     assert "25/25" in out.getvalue()
 
 

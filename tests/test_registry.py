@@ -74,8 +74,7 @@ def test_builtins_are_not_imported_until_asked_for():
     nt = reg.get("core.value")
     assert isinstance(nt, NodeType) and nt.name == "core.value"
     # only flowgraph_nodes.core (a package: it and its public modules) was imported
-    assert reg._loaded_modules == {"flowgraph_nodes.core", "flowgraph_nodes.core.csvlog", "flowgraph_nodes.core.nodes",
-                                   "flowgraph_nodes.core.progress"}
+    assert reg._loaded_modules == {"flowgraph_nodes.core", "flowgraph_nodes.core.csvlog", "flowgraph_nodes.core.nodes"}
     assert "core" not in reg._pending and "kinematics" in reg._pending
     assert "flowgraph_nodes.robot.kinematics" not in sys.modules
     assert {nt.module for nt in reg._types.values()} == {"flowgraph_nodes.core.nodes", "flowgraph_nodes.core.csvlog"}

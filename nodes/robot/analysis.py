@@ -34,6 +34,7 @@ from __future__ import annotations
 import csv
 import math
 import os
+import sys
 import tempfile
 from dataclasses import dataclass, field
 from typing import Any
@@ -42,7 +43,7 @@ import numpy as np
 
 from flowgraph.node import Input, Node, Output, Param
 
-from ..core.progress import Progress
+from flowgraph.progress import Progress
 from ..solver import single_threaded_blas
 from . import chunks as chunks_mod
 from .equilibrium import RobotSolver, RobotState, SolverCache
@@ -213,6 +214,15 @@ def _describe_points(a: np.ndarray, b: np.ndarray, s: slice) -> str:
             f"({a[s.stop - 1]:g}, {b[s.stop - 1]:g}) deg")
 
 
+_PROGRESS = Param("auto", type=str, choices=("auto", "on", "off"),
+                  doc="progress on stderr: auto, a bar on a terminal (nothing in a log); on, a bar or, in a log, a "
+                      "line every 10 s; off")
+
+
+def _progress_enabled(choice: str) -> bool:
+    return {"auto": sys.stderr.isatty(), "on": True, "off": False}[choice]
+
+
 _EXECUTOR = Param("serial", type=str,
                   doc="where the sweep runs: serial (here, one warm-started path), processes[:N], dask[:N] or "
                       "tcp://HOST:PORT (a dask scheduler): the grid in chunks, each warm-started on a worker")
@@ -265,7 +275,7 @@ class StrainSweep(Node):
     members = Param("cables", type=str, choices=("cables", "groups", "all", "none"),
                     doc="members recorded: every cable, each cable group's mean, every member, or none")
     path = Param("", type=str, doc="CSV file to write (relative to the graph file); empty: none")
-    progress = Param("auto", type=str, choices=("auto", "on", "off"), doc="progress bar on stderr (auto: on a terminal)")
+    progress = _PROGRESS
     angle_tolerance = Param(0.1, type=float, unit="deg", doc="IK tolerance on the orientation")
     executor = _EXECUTOR
 
@@ -290,7 +300,7 @@ class StrainSweep(Node):
         a, b = _grid(p["alpha_range"], "alpha_range"), _grid(p["beta_range"], "beta_range")
         solver = self.solvers.get(robot)
         executor = self.executors.get(p["executor"])
-        enabled = {"auto": None, "on": True, "off": False}[p["progress"]]
+        enabled = _progress_enabled(p["progress"])
         with Progress(len(a) * len(b), f"{self.id or 'strain_sweep'}", enabled=enabled) as bar:
             try:
                 res = strain_sweep(solver, a, b, method=p["method"], members=p["members"], progress=bar,
@@ -561,7 +571,7 @@ class WorkspaceNode(Node):
     directions = Param(24, type=int, doc="bending directions sampled (rays around the axis)")
     steps = Param(10, type=int, doc="samples along each ray, out to the limits")
     name = Param("", type=str, doc="the state's name (default: the robot's)")
-    progress = Param("auto", type=str, choices=("auto", "on", "off"), doc="progress bar on stderr")
+    progress = _PROGRESS
     executor = _EXECUTOR
 
     workspace = Output(type=dict, doc="the samples and numbers, for plot.workspace")
@@ -584,7 +594,7 @@ class WorkspaceNode(Node):
             raise ValueError("params 'directions' and 'steps' must be >= 1")
         solver = self.solvers.get(robot)
         executor = self.executors.get(p["executor"])
-        enabled = {"auto": None, "on": True, "off": False}[p["progress"]]
+        enabled = _progress_enabled(p["progress"])
         with Progress(p["directions"] * p["steps"], self.id or "workspace", enabled=enabled) as bar:
             try:
                 ws = sample_workspace(solver, directions=p["directions"], steps=p["steps"], progress=bar,

@@ -40,7 +40,7 @@ import numpy as np
 from flowgraph.node import Input, Node, Output, Param
 from flowgraph.worker import start_worker, stop_worker
 
-from ..core.progress import Progress
+from flowgraph.progress import Progress
 from .equilibrium import RobotSolver
 from .ik import inverse
 from .model import PosedRobot, TendonRobot
@@ -244,7 +244,7 @@ class RealtimeIK(Node):
             nonlocal bar
             if bar is None:
                 bar = Progress(total, f"{self.id}: IK table")
-                if not bar.enabled:          # a log, not a terminal: one line before, one after
+                if not bar.tty:          # a log, not a terminal: say what this is, and the result after
                     sys.stderr.write(f"{self.id}: building the IK table of this robot ({total} physics solves; "
                                      f"cached for the next run)\n")
             bar.update()
@@ -253,7 +253,7 @@ class RealtimeIK(Node):
         sur, cached = load_or_build(robot, self.settings, progress, cache=self.params["cache"])
         if bar is not None:
             bar.close()
-            if not bar.enabled:
+            if not bar.tty:
                 sys.stderr.write(f"{self.id}: {sur.report()} ({time.perf_counter() - t0:.1f} s)\n")
         self._check_table(sur)
         self._use(robot, sur)
