@@ -99,6 +99,7 @@ def test_guided_chunks_shrink_to_a_floor_and_cover_the_path():
     assert [x.stop - x.start for x in chunks.plan(get_executor("serial"), 200)] == [100, 50, 25, 25]
 
 
+@pytest.mark.slow      # worker processes and dask clusters: seconds each; CI runs them
 @pytest.mark.parametrize("which", list(executors()))
 def test_the_same_chunks_give_the_same_numbers_on_every_executor(robot, processes, which, request):
     """A chunk's result depends on the chunk only: in this process, in worker processes or on dask."""
@@ -117,6 +118,7 @@ def test_the_same_chunks_give_the_same_numbers_on_every_executor(robot, processe
     assert rel(ws.tips, ws_here.tips) <= 1e-12 and ws.rejected == ws_here.rejected
 
 
+@pytest.mark.slow      # worker processes and dask clusters: seconds each; CI runs them
 def test_one_chunk_on_workers_is_the_serial_sweep(robot, processes, serial_sweep):
     """One chunk: the whole serpentine path from the same start, on a worker: the serial result."""
     one = strain_sweep(RobotSolver(robot), GRID, GRID, angle_tolerance=TOL, executor=processes, chunks=1)
@@ -141,6 +143,7 @@ def test_chunked_strain_sweep_agrees_with_serial_to_the_ik_tolerance(robot, proc
     assert rel(par.dL, ser.dL) <= 1e-2
 
 
+@pytest.mark.slow      # worker processes and dask clusters: seconds each; CI runs them
 def test_commands_given_outright_agree_to_the_equilibrium_tolerance(robot, processes):
     """Constant-curvature commands and the workspace's rays need no IK: chunked equals serial to 1e-6."""
     ser = strain_sweep(RobotSolver(robot), GRID, GRID, method="constant_curvature", members="all")
@@ -209,6 +212,7 @@ outputs: {{strains: sweep.strains, reachable: sweep.reachable, tips: ws.tips, re
 """
 
 
+@pytest.mark.slow      # worker processes and dask clusters: seconds each; CI runs them
 def test_the_nodes_take_an_executor():
     outs = {}
     for spec in ("serial", "processes:2"):
