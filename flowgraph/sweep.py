@@ -61,12 +61,12 @@ import json
 import math
 import os
 import sys
-import tempfile
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
+from .atomic import atomic_path, write_atomic
 from .errors import FlowgraphError, GraphError, GraphValidationError, Location, NodeError
 from .executors import Executor, ItemError, get_executor
 from .schema import GRAPH_SCHEMA, schema_errors
@@ -549,23 +549,6 @@ def read_table(path: str) -> tuple[list[str], list[dict[str, str]]]:
     return header, [dict(zip(header, r)) for r in body if len(r) == len(header)]
 
 
-def _write_atomic(path: str, data: bytes) -> None:
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-
-
 def _write_parquet(path: str, columns: list[str], rows: list[dict[str, str]]) -> bool:
     """table.parquet from the final rows, typed where a column is all one JSON type (needs pyarrow)."""
     try:
@@ -580,9 +563,8 @@ def _write_parquet(path: str, columns: list[str], rows: list[dict[str, str]]) ->
             arrays[c] = pa.array(values)
         except (pa.ArrowInvalid, pa.ArrowTypeError):
             arrays[c] = pa.array([r.get(c, "") for r in rows], type=pa.string())
-    tmp = path + ".tmp"
-    pq.write_table(pa.table(arrays), tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        pq.write_table(pa.table(arrays), tmp)
     return True
 
 
@@ -701,7 +683,7 @@ def run_sweep(graph_path: str, grid: Grid | str | None = None, *, executor: str 
                     continue
                 if 0 <= i < n:
                     done[i] = r     # a later row (a retried point) wins
-    _write_atomic(manifest_path, (json.dumps(manifest_json, indent=1) + "\n").encode("utf-8"))
+    write_atomic(manifest_path, json.dumps(manifest_json, indent=1) + "\n", fsync=True)
 
     finished = {i: r for i, r in done.items() if not r.get("error")}
     todo = [i for i in range(n) if i not in finished]
@@ -746,7 +728,7 @@ def run_sweep(graph_path: str, grid: Grid | str | None = None, *, executor: str 
         computed, failed = counts["computed"], counts["failed"]
     rows = [rows_by_point[i] for i in sorted(rows_by_point)]
     data = _csv_line(columns) + b"".join(_csv_line([r.get(c, "") for c in columns]) for r in rows)
-    _write_atomic(table_path, data)
+    write_atomic(table_path, data, fsync=True)
     parquet = _write_parquet(os.path.join(out_root, "table.parquet"), columns, rows)
     all_failed = sum(1 for r in rows if r.get("error"))
     return SweepResult(out_root, table_path, columns, rows, computed, len(finished), all_failed,

@@ -57,7 +57,7 @@ batch at a time (:class:`~flowgraph.studio.server.Hub`).
 Edits.  ``edit``/``save``/``undo``/``redo`` run one at a time (an asyncio lock): the new text is
 made from the current one by :mod:`.roundtrip`, read with ``read_graph`` (schema), given the
 ``--device`` (``--param-all``) override again, then applied on the tick thread: ``graph.update``
-(semantic checks; on error nothing changes), an atomic write (temporary file + ``os.replace``),
+(semantic checks; on error nothing changes), an atomic write (:mod:`flowgraph.atomic`),
 the old text pushed on the undo stack, the version bumped, the ``graph`` message rebuilt and
 broadcast.  Refused edits answer the requesting client with the loader's ``file:line:col:
 message [field]`` lines, exactly as ``flowgraph validate`` prints them.  A change of the file by
@@ -72,13 +72,13 @@ import concurrent.futures
 import math
 import os
 import queue
-import tempfile
 import threading
 import time
 from array import array
 from dataclasses import replace
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
+from ..atomic import write_atomic
 from ..errors import FlowgraphError, GraphValidationError, NodeError
 from ..graph import Graph, _SetupFailed
 from ..loop import run_loop
@@ -582,25 +582,8 @@ class Session:
         return spec
 
     def _write(self, text: str) -> None:
-        """Write the file atomically (a temporary file beside it, then ``os.replace``), keeping its mode."""
-        folder = os.path.dirname(os.path.abspath(self.file))
-        fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(self.file) + ".", suffix=".tmp", dir=folder)
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-                fh.write(text)
-                fh.flush()
-                os.fsync(fh.fileno())
-            try:
-                os.chmod(tmp, os.stat(self.file).st_mode & 0o7777)
-            except OSError:
-                pass
-            os.replace(tmp, self.file)
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-            raise
+        """Write the file atomically (a temporary file beside it, renamed over it; fsynced), keeping its mode."""
+        write_atomic(self.file, text, fsync=True)
         self._mtime = _mtime(self.file)
 
     # -- applying a new text (tick thread) ------------------------------------------------------

@@ -28,6 +28,8 @@ from typing import Any
 
 import numpy as np
 
+from flowgraph.atomic import atomic_path
+
 __all__ = ["CalibrationLog", "read_log", "write_log", "ANGLE_COLUMNS", "POSITION_COLUMNS"]
 
 ANGLE_COLUMNS = ("yaw", "pitch")
@@ -206,9 +208,7 @@ def write_log(path: str | os.PathLike[str], commands: Any, *, kind: str = "steps
         blocks.append(np.asarray(positions, float).reshape(m, 3))
     table = np.hstack(blocks)
     target = os.path.abspath(os.fspath(path))
-    os.makedirs(os.path.dirname(target), exist_ok=True)
-    tmp = target + ".tmp"
-    with open(tmp, "w", newline="") as fh:
+    with atomic_path(target) as tmp, open(tmp, "w", newline="") as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(header)
         ncmd = 1 if time is not None else 0
@@ -217,5 +217,4 @@ def write_log(path: str | os.PathLike[str], commands: Any, *, kind: str = "steps
             if kind == "steps":
                 cells[ncmd:ncmd + t] = [str(int(round(v))) for v in r[ncmd:ncmd + t]]
             w.writerow(cells)
-    os.replace(tmp, target)
     return target

@@ -30,13 +30,13 @@ import functools
 import math
 import os
 import re
-import secrets
 from collections import deque
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from flowgraph.atomic import atomic_path
 from flowgraph.node import Input, Node, Output, Param
 
 from ..plot.background import ProcessWriter
@@ -555,23 +555,12 @@ def write_series_csv(series: Mapping[str, Any], path: str | os.PathLike[str]) ->
     columns = [c for c in SERIES_COLUMNS if c in series and
                not (c.startswith("command_") and not np.any(np.isfinite(np.asarray(series[c], dtype=float))))]
     data = [np.asarray(series[c], dtype=float) for c in columns]
-    folder = os.path.dirname(target)
-    os.makedirs(folder, exist_ok=True)
-    tmp = os.path.join(folder, f".{os.path.basename(target)}.{secrets.token_hex(4)}.tmp")
-    try:
-        with open(tmp, "x", newline="", encoding="utf-8") as fh:
-            out = csv.writer(fh, lineterminator="\n")
-            out.writerow(columns)
-            for row in zip(*data):
-                out.writerow(["" if not math.isfinite(v) else (int(v) if c == "lap" else f"{v:.10g}")
-                              for c, v in zip(columns, row)])
-        os.replace(tmp, target)
-    except BaseException:
-        try:
-            os.remove(tmp)
-        except OSError:
-            pass
-        raise
+    with atomic_path(target) as tmp, open(tmp, "w", newline="", encoding="utf-8") as fh:
+        out = csv.writer(fh, lineterminator="\n")
+        out.writerow(columns)
+        for row in zip(*data):
+            out.writerow(["" if not math.isfinite(v) else (int(v) if c == "lap" else f"{v:.10g}")
+                          for c, v in zip(columns, row)])
     return target
 
 

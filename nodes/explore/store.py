@@ -28,12 +28,13 @@ ValueError: .../map.npz holds a map of voxel 0.1 m over bounds [[0, 0, 0], [1, 1
 from __future__ import annotations
 
 import os
-import secrets
 import zipfile
 from dataclasses import dataclass, field
 from typing import Any, Callable, IO
 
 import numpy as np
+
+from flowgraph.atomic import atomic_path
 
 from .configmap import ConfigurationMap
 from .occupancy import OccupancyGrid
@@ -65,20 +66,8 @@ def atomic_write(path: str, write: Callable[[IO[bytes]], None]) -> str:
     Returns the absolute path.
     """
     target = os.path.abspath(path)
-    folder = os.path.dirname(target)
-    os.makedirs(folder, exist_ok=True)
-    tmp = os.path.join(folder, f".{os.path.basename(target)}.{secrets.token_hex(4)}.tmp")
-    fh = open(tmp, "xb")
-    try:
-        with fh:
-            write(fh)
-        os.replace(tmp, target)
-    except BaseException:
-        try:
-            os.remove(tmp)
-        except OSError:
-            pass
-        raise
+    with atomic_path(target) as tmp, open(tmp, "wb") as fh:
+        write(fh)
     return target
 
 

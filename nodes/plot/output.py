@@ -13,8 +13,9 @@ write.  A format suffix on a path is optional (``out/strain`` and ``out/strain.p
 from __future__ import annotations
 
 import os
-import secrets
 from typing import TYPE_CHECKING, Any, Sequence
+
+from flowgraph.atomic import atomic_path
 
 if TYPE_CHECKING:  # typing only: importing matplotlib costs a few hundred ms
     from matplotlib.figure import Figure
@@ -94,19 +95,8 @@ def save_figure(fig: "Figure", path: str | os.PathLike[str], formats: Sequence[s
     written = []
     for fmt in fmts:
         target = f"{base}.{fmt}"
-        # a hidden name in the same folder: os.replace is then an atomic rename
-        tmp = os.path.join(folder, f".{os.path.basename(target)}.{secrets.token_hex(4)}.tmp")
-        fh = open(tmp, "xb")   # default permissions (umask), unlike mkstemp's 0600
-        try:
-            with fh:
-                fig.savefig(fh, format=fmt, dpi=DPI)
-            os.replace(tmp, target)
-        except BaseException:
-            try:
-                os.remove(tmp)
-            except OSError:
-                pass
-            raise
+        with atomic_path(target) as tmp, open(tmp, "wb") as fh:
+            fig.savefig(fh, format=fmt, dpi=DPI)
         written.append(target)
     return written
 

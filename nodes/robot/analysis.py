@@ -35,12 +35,12 @@ import csv
 import math
 import os
 import sys
-import tempfile
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from flowgraph.atomic import atomic_path
 from flowgraph.node import Input, Node, Output, Param
 
 from flowgraph.progress import Progress
@@ -57,20 +57,11 @@ _ROBOT = Input(type=TendonRobot, doc="the robot (kinematics.robot)")
 
 def _write_csv(path: str, header: list[str], rows: np.ndarray) -> None:
     """Atomically: a failed write leaves the previous file."""
-    folder = os.path.dirname(path) or "."
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".csv", dir=folder)
-    try:
-        with os.fdopen(fd, "w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(header)
-            for r in rows:
-                w.writerow([f"{v:.9g}" for v in r])
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        for r in rows:
+            w.writerow([f"{v:.9g}" for v in r])
 
 
 def _grid(spec: Any, name: str) -> np.ndarray:

@@ -27,13 +27,14 @@ import json
 import math
 import os
 import pickle
-import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 from scipy.interpolate import CloughTocher2DInterpolator
+
+from flowgraph.atomic import atomic_path
 
 from ..solver.drivers import cache_dir
 from .equilibrium import RobotSolver
@@ -135,18 +136,10 @@ class IKSurrogate:
 
     # -- on disk ---------------------------------------------------------------------------------
     def save(self, path: Path) -> None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:   # written whole, then renamed: never a half file
-                np.savez(fh, samples=self.samples, dL=self.dL, strains=self.strains, reached=self.reached,
-                         errors=np.array([self.max_error, self.rms_error]),
-                         meta=np.array(json.dumps({"format": _FORMAT, "key": self.key, "settings": asdict(self.settings)})))
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:   # written whole, then renamed: never a half file
+            np.savez(fh, samples=self.samples, dL=self.dL, strains=self.strains, reached=self.reached,
+                     errors=np.array([self.max_error, self.rms_error]),
+                     meta=np.array(json.dumps({"format": _FORMAT, "key": self.key, "settings": asdict(self.settings)})))
 
     @classmethod
     def load(cls, path: Path, key: str, settings: SurrogateSettings) -> "IKSurrogate | None":

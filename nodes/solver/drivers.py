@@ -31,6 +31,8 @@ from pathlib import Path
 from types import ModuleType
 from typing import Sequence
 
+from flowgraph.atomic import write_atomic
+
 __all__ = ["driver_for", "cache_dir"]
 
 TEMPLATE = '''\
@@ -147,11 +149,7 @@ def _write(name: str, text: str) -> Path:
         try:
             if path.is_file() and path.read_text() == text:
                 return path
-            folder.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
-            with os.fdopen(fd, "w") as fh:
-                fh.write(text)
-            os.replace(tmp, path)
+            write_atomic(path, text)
             return path
         except OSError:
             continue                                   # not writable: the next place

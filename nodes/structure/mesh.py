@@ -15,6 +15,8 @@ from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
+from flowgraph.atomic import atomic_path
+
 if TYPE_CHECKING:
     from .model import Structure
 
@@ -62,10 +64,8 @@ def export_mesh(structure: "Structure", path: str | os.PathLike[str], **options:
         known = ", ".join("." + f for f in MESH_FORMATS)
         raise ValueError(f"{path}: unsupported mesh format {path.suffix!r} (use {known})")
     mesh = structure_mesh(structure, **options)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    mesh.export(str(tmp), file_type=fmt)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:      # a temporary beside it (with its suffix), renamed over it
+        mesh.export(tmp, file_type=fmt)
     return path.resolve()
 
 

@@ -51,6 +51,8 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
+from flowgraph.atomic import write_atomic
+
 from .mesh import MESH_FORMATS, export_mesh, structure_mesh
 
 __all__ = ["Structure", "load_json", "MEMBER_KINDS", "MESH_FORMATS", "material_EA"]
@@ -415,10 +417,7 @@ class Structure:
     def save_json(self, path: str | os.PathLike[str]) -> Path:
         """Write the structure as JSON (atomically: a failed write leaves an old file intact)."""
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(json.dumps(self.to_dict(), indent=1) + "\n")
-        os.replace(tmp, path)
+        write_atomic(path, json.dumps(self.to_dict(), indent=1) + "\n")
         return path.resolve()
 
     # ------------------------------------------------------------------ mesh
