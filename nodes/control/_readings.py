@@ -75,6 +75,9 @@ def vector(value: Any, port: str) -> np.ndarray | None:
 
     >>> vector([1, 2.5], "tensions_model").tolist(), vector(None, "tensions_model"), vector([], "t")
     ([1.0, 2.5], None, None)
+    >>> vector(["0"], "tensions_model")
+    Traceback (most recent call last):
+    ValueError: input 'tensions_model': expected a list of numbers, got ['0']
     """
     if value is None:
         return None
@@ -82,6 +85,11 @@ def vector(value: Any, port: str) -> np.ndarray | None:
         raise ValueError(f"input '{port}': expected a list of numbers, got {brief(value)}")
     try:
         with np.errstate(all="ignore"):
+            raw = np.asarray(value)
+            # numpy would read "0" as 0.0: text is not a number on a wire
+            if raw.dtype.kind in "US" or (raw.dtype.kind == "O" and any(isinstance(x, (str, bytes))
+                                                                         for x in raw.ravel())):
+                raise TypeError("text")
             arr = np.array(value, dtype=float).ravel()
     except (TypeError, ValueError, OverflowError):
         raise ValueError(f"input '{port}': expected a list of numbers, got {brief(value)}") from None
