@@ -370,6 +370,10 @@ class ProcessExecutor:
 
 # --- dask --------------------------------------------------------------------------------------------
 
+#: seconds to reach a running scheduler (``tcp://...``), and then for it to have a worker
+CONNECT_TIMEOUT = 10.0
+WORKERS_TIMEOUT = 30.0
+
 class DaskExecutor:
     """Items as tasks of a dask.distributed cluster: a LocalCluster of ``workers`` processes, or ``address``."""
 
@@ -382,8 +386,21 @@ class DaskExecutor:
             raise FlowgraphError("the dask executor needs dask.distributed: pip install 'flowgraph[dask]' "
                                  f"({exc})") from None
         self._cluster = None
+        self._client = None
         if address:
-            self._client = Client(address)
+            from .errors import FlowgraphError
+
+            try:
+                self._client = Client(address, timeout=f"{CONNECT_TIMEOUT}s")
+            except (OSError, TimeoutError, ValueError) as exc:
+                raise FlowgraphError(f"executor {address!r}: no dask scheduler answered there within "
+                                     f"{CONNECT_TIMEOUT:g} s ({type(exc).__name__}: {exc})") from None
+            try:        # a scheduler with no workers would queue the items for ever
+                self._client.wait_for_workers(1, timeout=WORKERS_TIMEOUT)
+            except (TimeoutError, OSError) as exc:
+                self.close()
+                raise FlowgraphError(f"executor {address!r}: the scheduler has no workers (waited "
+                                     f"{WORKERS_TIMEOUT:g} s); start some with: dask worker {address}") from None
             info = self._client.scheduler_info()
             self.workers = max(1, sum(w.get("nthreads", 1) for w in info.get("workers", {}).values()))
         else:

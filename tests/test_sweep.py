@@ -279,6 +279,74 @@ def test_serial_processes_and_dask_give_identical_tables(project):
     assert tables["serial"] == tables["processes:2"] == tables["dask:2"]
 
 
+def _free_port() -> int:
+    import socket
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_a_running_dask_scheduler_by_address(project, capsys):
+    """`--executor tcp://HOST:PORT`: a scheduler and two workers started apart (the `dask` command, as on a
+    cluster) run the sweep; the table is the serial one.  A dead address and a scheduler with no workers
+    are errors that say so, not a hang."""
+    pytest.importorskip("dask.distributed")
+    from flowgraph import executors
+
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    dask_cli = [sys.executable, "-m", "dask"]
+    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    scheduler = subprocess.Popen([*dask_cli, "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                                  "--no-dashboard"], **quiet)
+    workers = None
+    try:
+        old = executors.WORKERS_TIMEOUT
+        executors.WORKERS_TIMEOUT = 1.0
+        try:
+            deadline = time.monotonic() + 60
+            while True:     # the scheduler up, but no worker yet: refused with the command to start one
+                rc, _, err = cli(capsys, "sweep", project / "g.yaml", "--grid", project / "grid.yaml", "--nodes",
+                                 project / "plugin.py", "--out", project / "none", "--executor", address)
+                if "has no workers" in err or time.monotonic() > deadline:
+                    break
+                time.sleep(0.5)
+            assert rc == 2 and "has no workers" in err and f"dask worker {address}" in err, err
+        finally:
+            executors.WORKERS_TIMEOUT = old
+        workers = subprocess.Popen([*dask_cli, "worker", address, "--nworkers", "2", "--nthreads", "1",
+                                    "--no-dashboard"], **quiet)
+        rc, _, err = cli(capsys, "sweep", project / "g.yaml", "--grid", project / "grid.yaml", "--nodes",
+                         project / "plugin.py", "--out", project / "remote", "--executor", address)
+        assert rc == 0, err
+        rc, _, err = cli(capsys, "sweep", project / "g.yaml", "--grid", project / "grid.yaml", "--nodes",
+                         project / "plugin.py", "--out", project / "here", "--executor", "serial")
+        assert rc == 0, err
+        assert strip_timing(read_rows(project / "remote" / "table.csv")) == \
+            strip_timing(read_rows(project / "here" / "table.csv"))
+    finally:
+        for proc in (workers, scheduler):
+            if proc is not None:
+                proc.terminate()
+        for proc in (workers, scheduler):
+            if proc is not None:
+                try:
+                    proc.wait(20)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+    old = executors.CONNECT_TIMEOUT
+    executors.CONNECT_TIMEOUT = 2.0
+    try:
+        t0 = time.monotonic()
+        rc, _, err = cli(capsys, "sweep", project / "g.yaml", "--grid", project / "grid.yaml", "--nodes",
+                         project / "plugin.py", "--out", project / "dead", "--executor", address)
+        assert rc == 2 and "no dask scheduler answered" in err and address in err, err
+        assert time.monotonic() - t0 < 30
+    finally:
+        executors.CONNECT_TIMEOUT = old
+
+
 @pytest.mark.slow
 def test_a_worker_that_dies_is_retried_once_then_recorded(project, capsys):
     (project / "d.yaml").write_text(textwrap.dedent("""\
