@@ -62,10 +62,12 @@ PLUGIN = """
 # Plugins load lazily, by prefix (the entry point's name); flowgraph's own library is one
 # --------------------------------------------------------------------------
 
-def test_builtins_are_not_imported_until_asked_for():
+def test_builtins_are_not_imported_until_asked_for(monkeypatch):
     """The built-in library comes through its entry points; only the asked prefix's plugin is imported."""
+    # forgotten for this test only: the modules are put back after it, so that later tests (pickling a
+    # worker function by reference, say) see the same module objects as before
     for name in [m for m in sys.modules if m.startswith("flowgraph_nodes.robot")]:
-        del sys.modules[name]
+        monkeypatch.delitem(sys.modules, name)
     reg = Registry.default()
     assert reg._loaded_modules == set()
     assert [ep.value for ep in reg._pending["core"]] == ["flowgraph_nodes.core"]
