@@ -265,6 +265,7 @@ outputs: {{fitted: fit.fitted, stderr: fit.stderr, before: fit.residual_before, 
     assert cal.pretension == pytest.approx(TRUTH["pretension"])
 
 
+@pytest.mark.slow      # renders a figure (matplotlib): a second; CI runs it
 def test_the_figure_shows_every_channel_before_and_after(fitted, tmp_path):
     from flowgraph_nodes.calibrate.figure import calibration_figure
     from flowgraph_nodes.plot.output import save_figure

@@ -338,6 +338,7 @@ def test_force_plot_writes_at_first_then_every_few_seconds_of_ticks_and_at_close
     assert written[-1] == pytest.approx(9.98) and len(written) == 6   # and the whole history at close
 
 
+@pytest.mark.slow      # renders a figure (matplotlib): a second; CI runs it
 def test_force_plot_png_shows_the_touch_and_release(load, tmp_path):
     g = scenario(load, tmp_path, seconds=10.0, every=100.0)
     s = g.scheduler.instances[g.scheduler.position["s"]]

@@ -551,6 +551,7 @@ nodes:
     assert np.abs(state.grid.occupied()[:, 2] - 0.45).max() <= 0.02
 
 
+@pytest.mark.slow      # renders a figure (matplotlib): a second; CI runs it
 def test_the_figure_is_a_png_with_one_map_per_stiffness_state(tmp_path):
     from flowgraph_nodes.explore.figure import exploration_figure
     from flowgraph_nodes.plot.output import save_figure

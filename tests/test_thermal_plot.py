@@ -78,6 +78,7 @@ def drawn(monkeypatch):
 # the image
 # --------------------------------------------------------------------------
 
+@pytest.mark.slow      # renders a figure (matplotlib): a second; CI runs it
 def test_a_synthetic_run_gives_a_png_at_close(load, tmp_path, monkeypatch, drawn):
     g = plot_graph(load, tmp_path, every=100.0)
     feed(g, [synthetic(k) for k in range(400)])          # 8 s: written at the first sample only (not drawn here)

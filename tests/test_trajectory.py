@@ -351,6 +351,7 @@ def test_deviation_in_the_background_writes_from_a_worker_process(load, tmp_path
     assert g.get("dev.files") == [str(tmp_path / "bg.png"), str(tmp_path / "bg.csv")]
 
 
+@pytest.mark.slow      # renders a figure (matplotlib): a second; CI runs it
 def test_deviation_writes_its_figure_and_csv_at_close_and_lap_ends(load, tmp_path, monkeypatch):
     real = traj._write_outputs
     writes = []                                 # the samples each write had; only the last one is drawn (time)
