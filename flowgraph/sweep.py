@@ -97,6 +97,7 @@ class Grid:
     filename: str = "<grid>"
     source: SourceMap | None = field(default=None, repr=False, compare=False)
     prefix: tuple = ()              # where the sweep data sits in its file: () or ("sweep",)
+    axes: dict[str, list] = field(default_factory=dict, repr=False, compare=False)   # product: each target's list
 
     def where(self, *path: Any, key: bool = False) -> Location:
         if self.source is None:
@@ -172,6 +173,7 @@ def grid_from_data(data: Any, source: SourceMap | None = None, *, filename: str 
                 errors.append(_err(grid, f"the values of {target!r} must be a non-empty list, "
                                          f"e.g. [0.01, 0.02]", "params", target))
         if not errors:
+            grid.axes = {t: list(v) for t, v in params.items()}
             grid.points = [dict(zip(grid.targets, combo)) for combo in itertools.product(*params.values())]
     elif kind == "list":
         if params:
@@ -268,16 +270,10 @@ def check_targets(grid: Grid, resolved: Sequence[Any]) -> None:
                                *path, key=True))
     if grid.kind == "list":
         values = [(t, v, ("points", i, t)) for i, p in enumerate(grid.points) for t, v in p.items()]
-    elif grid.kind == "product":     # each distinct value once, located at its place in the list
-        values = []
-        for t in grid.targets:
-            firsts: dict[str, Any] = {}
-            for p in grid.points:
-                firsts.setdefault(_freeze_key(p[t]), p[t])
-            values += [(t, v, ("params", t, i)) for i, v in enumerate(firsts.values())]
-    else:   # lhs: numbers within the ranges given; their type is checked on the range's ends
-        values = [(t, p[t], ("params", t)) for p in grid.points[:1] for t in grid.targets]
-    reported: set[str] = set()
+    elif grid.kind == "product":     # each value of each list, located at its place in the list
+        values = [(t, v, ("params", t, i)) for t, vs in grid.axes.items() for i, v in enumerate(vs)]
+    else:   # lhs: every value is a float within its range; one point shows whether the port takes floats
+        values = [(t, v, ("params", t)) for p in grid.points[:1] for t, v in p.items()]
     for target, value, path in values:
         check = settable.get(target)
         if check is None:
@@ -285,18 +281,10 @@ def check_targets(grid: Grid, resolved: Sequence[Any]) -> None:
         try:
             check(value)
         except ValueError as exc:
-            if grid.kind == "lhs" and target in reported:
-                continue
-            reported.add(target)
             errors.append(_err(grid, f"{target}: {exc}", *path))
     if errors:
         errors.sort(key=lambda e: (e.location.line, e.location.col))
         raise GraphValidationError(errors)
-
-
-def _freeze_key(value: Any) -> str:
-    """A value as a hashable key (the grid's values come from YAML: JSON-able)."""
-    return json.dumps(value, sort_keys=True, default=str)
 
 
 # --- the worker side: one graph per worker process, one point per call --------------------------------

@@ -169,6 +169,10 @@ def test_a_value_of_the_wrong_type_is_located_before_any_point_runs(project, cap
     assert rc == 2, err
     assert f"{project / 'grid.yaml'}:4:" in err and "w.path: expected str, got 3" in err, err
     assert ":4:23:" in err and "[params.w.path[1]]" in err
+    (project / "grid.yaml").write_text("grid: product\nparams:\n  w.path: [out/a.txt, out/a.txt, 3, out/b.txt]\n")
+    rc, _, err = cli(capsys, "sweep", project / "g.yaml", "--grid", project / "grid.yaml", "--nodes",
+                     project / "plugin.py", "--out", project / "res", "--executor", "serial")
+    assert rc == 2 and "[params.w.path[2]]" in err, err       # its place in the list, repeated values counted
     assert not (project / "res" / "table.csv").exists()
     (project / "list.yaml").write_text("grid: list\npoints:\n  - {a.value: 1}\n  - {w.path: [3]}\n")
     rc, _, err = cli(capsys, "sweep", project / "g.yaml", "--grid", project / "list.yaml", "--nodes",
