@@ -167,7 +167,7 @@ def test_reset_while_moving_sends_nothing_until_homed(board, make_link):
     wait_until(lambda: "homing_required" in names(link) and link.state == "connected", what="homing required")
     health = link.health()
     assert health.state == "connected" and not health.healthy and not health.positions_known
-    assert "no target is sent until the axes are homed" in health.problem
+    assert "no target is sent until the axes are declared at home" in health.problem
     time.sleep(0.3)
     assert board.physical_positions == held and not any(letter in "TA" for _, letter, _ in board.received[-3:])
     with pytest.raises(LinkError, match="positions are unknown"):
@@ -201,6 +201,115 @@ def test_the_node_warns_and_the_graph_close_fails_while_homing_is_needed(tmp_pat
     finally:
         g.close()
     assert any(w.startswith("close failed: LinkError: the link ended unhealthy") for w in g.status("out").warnings)
+
+
+# -- homing: a board that just started, with `home: wait` ------------------------------------------
+def _homing_graph(device, *, home="wait", sensor_home=None, declare=False, steps=(300, 0, 0)):
+    return flowgraph.load({
+        "flowgraph": 1, "name": "homing",
+        "nodes": {
+            "target": {"type": "core.value", "params": {"value": list(steps)}},
+            "declare": {"type": "core.value", "params": {"value": declare}},
+            "sense": {"type": "sensor.in", "params": {"device": device, "period_ms": 20,
+                                                      "home": sensor_home or home}},
+            "out": {"type": "serial.out", "params": {"device": device, "home": home},
+                    "in": {"steps": "target.value", "declare_home": "declare.value"}},
+        },
+        "outputs": {"state": "out.state", "known": "out.positions_known", "acked": "out.acked",
+                    "positions": "sense.positions", "event": "out.event"},
+    })
+
+
+def _sent(link, letter):
+    return [args for _, l, args in link.board.received if l == letter]
+
+
+def test_home_wait_sends_nothing_until_the_arm_is_declared_at_home(tmp_path):
+    """`home: wait`: connected, but no Z and no target until declare_home rises; then Z, then the target."""
+    g = _homing_graph("mock:wait-home")
+    warnings: list[str] = []
+    events: list[str] = []
+    try:
+        link = shared_links["mock:wait-home"]
+        deadline = time.monotonic() + 0.5
+        while time.monotonic() < deadline:          # nothing may happen: the positions are unknown
+            g.tick(0.02)
+            warnings.extend(g.status("out").warnings)
+            time.sleep(0.01)
+        assert g.outputs["state"] == "connected" and not g.outputs["known"] and not g.outputs["acked"]
+        assert not _sent(link, "Z") and not _sent(link, "T") and not link.board.positions_known
+        assert any(w.startswith("no target is sent:") for w in warnings)
+        g.set("declare.value", True)                # the operator: the arm is at home now
+        out = _tick_until(g, lambda o: events.append(o["event"]) or o["positions"].tolist() == [300, 0, 0],
+                          warnings, "declared home, then the target reached")
+        assert out["known"] and out["acked"] and len(_sent(link, "Z")) == 1
+        assert any("declared at home" in e for e in events)
+        g.tick(0.02)
+        assert not any("declare_home" in w for w in g.status("out").warnings)
+    finally:
+        g.close()
+
+
+def test_declare_home_true_from_the_start_declares_nothing(tmp_path):
+    """Only a rise declares: a graph saved with declare_home true must not home a board on every start."""
+    g = _homing_graph("mock:true-start", declare=True)
+    try:
+        link = shared_links["mock:true-start"]
+        deadline = time.monotonic() + 0.4
+        while time.monotonic() < deadline:
+            g.tick(0.02)
+            time.sleep(0.01)
+        assert not g.outputs["known"] and not _sent(link, "Z") and not _sent(link, "T")
+        g.set("declare.value", False)
+        g.tick(0.02)
+        g.set("declare.value", True)
+        _tick_until(g, lambda o: o["positions"].tolist() == [300, 0, 0], [], "declared on the rise")
+        assert len(_sent(link, "Z")) == 1
+    finally:
+        g.close()
+
+
+def test_declaring_home_while_the_axes_move_is_refused_and_warned(tmp_path):
+    g = _homing_graph("mock:moving-home", home="assume", steps=(20000, 0, 0))
+    warnings: list[str] = []
+    try:
+        link = shared_links["mock:moving-home"]
+        _tick_until(g, lambda o: link.board.physical_positions[0] > 300, warnings, "under way")
+        g.set("declare.value", True)
+        _tick_until(g, lambda o: any("declare_home: the board did not take" in w for w in warnings), warnings,
+                    "the refusal")
+        assert any("err 8" in w for w in warnings), warnings
+        # nothing was re-zeroed: the move goes on to its target in the same frame
+        _tick_until(g, lambda o: o["positions"].tolist() == [20000, 0, 0], warnings, "the target reached", 20.0)
+        assert link.board.physical_positions[0] == pytest.approx(20000, abs=1)
+    finally:
+        g.close()
+
+
+def test_one_board_cannot_both_wait_and_assume_home(tmp_path):
+    g = _homing_graph("mock:home-conflict", home="wait", sensor_home="assume")
+    try:
+        g.tick(0.02)
+        problems = {nid: st.message for nid, st in g.problems.items() if st.state == "error"}
+        assert "out" in problems and "assume_home" in problems["out"] and "sense" in problems["out"], problems
+    finally:
+        g.close()
+
+
+def test_run_home_wait_sets_every_live_node(tmp_path, capsys):
+    path = tmp_path / "g.yaml"
+    path.write_text("flowgraph: 1\nnodes:\n"
+                    "  target: {type: core.value, params: {value: [5, 0, 0]}}\n"
+                    "  sense: {type: sensor.in, params: {device: 'mock:run-home'}}\n"
+                    "  out: {type: serial.out, params: {device: 'mock:run-home'}, in: {steps: target.value}}\n"
+                    "outputs: {known: out.positions_known}\n")
+    rc = cli.main(["run", str(path), "--home", "wait", "--ticks", "5", "--rate", "50"])
+    out, err = capsys.readouterr()
+    assert "known = False" in out, out + err
+    assert rc == 1 and "positions" in err          # it ended unhealthy: no target could go out
+    rc = cli.main(["run", str(path), "--home", "later", "--ticks", "1"])
+    out, err = capsys.readouterr()
+    assert rc == 2 and "home" in err and "'later'" in err, err
 
 
 # -- targets that cannot be sent ------------------------------------------------------------------

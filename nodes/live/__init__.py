@@ -27,3 +27,8 @@ DEVICE_OPTION = ParamOption("--device", "device", "DEVICE",
 SCENE_OPTION = ParamOption("--scene", "scene", "FILE",
                            "set the 'scene' param of every node that has one: a simulated board's world (a scene file)",
                            path=True)
+
+#: ``flowgraph run --home wait``: a board that just started gets no target until its axes are declared at home.
+HOME_OPTION = ParamOption("--home", "home", "MODE",
+                          "set the 'home' param of every node that has one: assume (a board that just started is at "
+                          "home) or wait (no target until serial.out's declare_home)")

@@ -74,12 +74,22 @@ from .errors import LinkError, VersionMismatch
 from .flow import Pending, SendWindow, check_flow
 from .snapshot import COUNTERS, LatencyStats, LinkSnapshot, latency_stats
 
-__all__ = ["Link", "LinkError", "VersionMismatch", "Pending", "LinkEvent", "LinkHealth", "LINK_OPTIONS",
-           "EVENT_COUNTERS", "await_handshake", "event_row", "int32_steps"]
+__all__ = ["Link", "LinkError", "VersionMismatch", "Pending", "LinkEvent", "LinkHealth", "LINK_OPTIONS", "HOME_CHOICES",
+           "HOME_DOC", "EVENT_COUNTERS", "await_handshake", "event_row", "int32_steps"]
 
 #: the options a link can be asked for (and re-configured with, see :meth:`Link.configure`)
 LINK_OPTIONS = ("baudrate", "flow", "ack_timeout", "retries", "wait_banner", "banner_timeout", "handshake_timeout",
                 "keepalive", "read_timeout", "write_timeout", "assume_home")
+
+#: the ``home`` param of the live nodes: what a first connection does with a board that does not know
+#: its positions (it just started): the link option ``assume_home``
+HOME_CHOICES = ("assume", "wait")
+HOME_DOC = ("a board that just started does not know where its axes are: assume, take them to be at home (declare "
+            "zero, as every run has); wait, send no target until they are declared (serial.out's declare_home, "
+            "after putting the arm at home) or set; the same on every node of one board (flowgraph run --home)")
+
+#: how a host establishes unknown positions, as the messages that block targets say
+HOW_TO_HOME = "declared at home (serial.out's declare_home; Link.home: Z) or set (Link.set_positions: A)"
 
 #: counters of the link's own events, beside :data:`~flowgraph_nodes.live.snapshot.COUNTERS`
 EVENT_COUNTERS = ("losses", "resets", "restores", "resubscriptions", "homing_required", "echo_mismatches",
@@ -807,11 +817,11 @@ class Link:
                     else:
                         self._block(f"the board (boot id {boot}) does not know its positions and refused to declare "
                                     f"them zero (err {reply.code}: {reply.message}): no target is sent until they "
-                                    f"are homed (Link.home, Z) or set (Link.set_positions, A)")
+                                    f"are {HOW_TO_HOME}")
             else:
                 with self.lock:
                     self._block(f"the board (boot id {boot}) does not know its positions: no target is sent until "
-                                f"they are homed (Link.home, Z) or set (Link.set_positions, A)")
+                                f"they are {HOW_TO_HOME}")
             return
         # the board reset since the last session: its step counters restarted at 0, the axes did not move
         with self.lock:
@@ -823,8 +833,7 @@ class Link:
             with self.lock:
                 self._record("board_reset", f"{reset}; the axes were not confirmed at rest when the link was "
                                             f"lost, so there are no positions to restore", "warning")
-                self._block(f"{reset}: no target is sent until the axes are homed (Link.home, Z) or their "
-                            f"positions set (Link.set_positions, A)")
+                self._block(f"{reset}: no target is sent until the axes are {HOW_TO_HOME}")
             return
         reply = self._exchange(Pending("A", rest, internal=True), self.handshake_timeout, "A (restoring the positions)")
         with self.lock:
@@ -836,7 +845,7 @@ class Link:
                 self._record("board_reset", f"{reset}; restoring them was refused: err {reply.code} "
                                             f"({reply.message})", "warning")
                 self._block(f"{reset} and refused their restoring (err {reply.code}): no target is sent until the "
-                            f"axes are homed (Link.home, Z) or their positions set (Link.set_positions, A)")
+                            f"axes are {HOW_TO_HOME}")
 
     def _start_session(self, board_info: dict[str, Any]) -> None:
         """Connected: send the watchdog timeout, the report subscription and the latest target."""
@@ -1024,6 +1033,9 @@ class Link:
         elif p.letter in ("Z", "A"):
             # the board's positions are set, at rest: they are known, and what a later restore uses
             known = tuple(p.args) if p.letter == "A" else (0,) * sp.AXES
+            if not p.internal:      # a host's own homing (Link.home, set_positions, serial.out's declare_home)
+                self._record("homed", "the axes were declared at home, positions zero (Z)" if p.letter == "Z" else
+                             f"the axes' positions were set to {list(known)} (A)")
             self.positions_known = True
             self._blocked = ""
             self.rest_positions = self._rest_candidate = known

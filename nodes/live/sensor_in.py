@@ -20,7 +20,7 @@ from flowgraph import Node, Output, Param
 from . import sharing
 from .backends import DEVICE_DOC
 from .errors import LinkError
-from .link import await_handshake, event_row
+from .link import HOME_CHOICES, HOME_DOC, await_handshake, event_row
 from .scene import SCENE_DOC, Scene, scene_path
 from .world import Kinematics, SensorView
 
@@ -42,6 +42,7 @@ class SensorIn(Node):
     stale_after = Param(0.1, type=float, unit="s", doc="a report older than this is stale")
     connect_timeout = Param(3.0, type=float, unit="s", doc="how long setup waits for the first handshake")
     scene = Param("", type=str, doc=SCENE_DOC)
+    home = Param("assume", type=str, choices=HOME_CHOICES, doc=HOME_DOC)
     distance = Output(type=float, unit="m", doc="IR distance (0: out of range; nan: no report yet)")
     temperature = Output(type=float, unit="degC", doc="the IR thermometer's object temperature (MLX90614)")
     positions = Output(type="array", unit="steps", doc="motor positions of the three axes (int array)")
@@ -63,7 +64,8 @@ class SensorIn(Node):
                                        "and a simulated board's obstacles: for previews")
 
     def setup(self) -> None:
-        self.link = sharing.acquire(self.params["device"], owner=self.id, scene=scene_path(self))
+        self.link = sharing.acquire(self.params["device"], owner=self.id, scene=scene_path(self),
+                                    assume_home=self.params["home"] == "assume")
         self.link.subscribe(int(self.params["period_ms"]))
         self._next_event = 0
         self._row: dict[str, Any] | None = None

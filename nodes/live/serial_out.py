@@ -25,6 +25,13 @@ needs attention), a line on stderr with its time (the ``flowgraph.live`` logger)
 A link that is not healthy when the graph closes (not connected, positions unknown, the latest
 target refused) makes :meth:`SerialOut.close` fail, which ``flowgraph run`` turns into exit code 1.
 
+Homing: a board that just started does not know where its axes are.  With ``home: assume`` (the
+default, as every run has done) the first connection takes them to be at home and declares them
+zero.  With ``home: wait`` (or ``flowgraph run --home wait``) nothing is sent until the operator puts
+the arm at home and raises ``declare_home`` (false, then true: a studio toggle, say), which sends
+``Z``; the board refuses it while the axes move, and the node warns.  A graph that starts with
+``declare_home`` true declares nothing: only a rise does.
+
 For ``flowgraph studio``: :meth:`SerialOut.emergency_stop` sends the protocol's stop ``S`` (as
 ``enable: false`` does) and holds: no target goes out until ``enable`` is set false and then true
 again (or the node is rebuilt); :meth:`SerialOut.studio_info` is the link's state for the page.
@@ -41,14 +48,17 @@ from . import protocol as sp
 from . import sharing
 from .backends import DEVICE_DOC
 from .errors import LinkError
-from .link import LinkEvent, await_handshake, event_row, int32_steps
+from .link import HOME_CHOICES, HOME_DOC, LinkEvent, await_handshake, event_row, int32_steps
 from .scene import SCENE_DOC, scene_path
 
 __all__ = ["SerialOut"]
 
 def _link_options(params: dict[str, Any]) -> dict[str, Any]:
     """The link options this node asks for (see :mod:`.sharing`): only those it has params for."""
-    return {"ack_timeout": float(params["ack_timeout"])} if "ack_timeout" in params else {}
+    options: dict[str, Any] = {"assume_home": params["home"] == "assume"}
+    if "ack_timeout" in params:
+        options["ack_timeout"] = float(params["ack_timeout"])
+    return options
 
 
 
@@ -71,8 +81,11 @@ class SerialOut(Node):
     ack_timeout = Param(0.25, type=float, unit="s", doc="resend a command not answered within this time")
     connect_timeout = Param(3.0, type=float, unit="s", doc="how long setup waits for the first handshake")
     scene = Param("", type=str, doc=SCENE_DOC)
+    home = Param("assume", type=str, choices=HOME_CHOICES, doc=HOME_DOC)
     steps = Input(None, access="list", doc="three absolute step targets (None: send nothing)")
     enable = Input(True, type=bool, doc="false: stop the motors (decelerate and hold)")
+    declare_home = Input(False, type=bool, doc="false, then true: the axes are at home now: declare their positions "
+                                               "zero (Z; the board refuses while they move)")
     state = Output(type=str, doc="connecting, connected, disconnected, error or closed")
     latency = Output(type=float, unit="s", doc="last acknowledgement round trip")
     latency_median = Output(type=float, unit="s", doc="median acknowledgement round trip")
@@ -98,6 +111,8 @@ class SerialOut(Node):
         self._last_refused: str | None = None
         self._row: dict[str, Any] | None = None
         self._held = False                    # an emergency stop holds until enable goes false, then true
+        self._home_seen: bool | None = None   # declare_home's last value (None: none yet; its first is no edge)
+        self._homing: Any = None              # the Z in flight, until its answer is seen
         self._info: dict[str, Any] = {"state": self.link.snapshot().state, "rate": 0.0, "latency_ms": None,
                                       "errors": 0, "held": False}
         await_handshake(self.link, float(self.params["connect_timeout"]))
@@ -107,11 +122,12 @@ class SerialOut(Node):
     def tick(self, dt: float) -> bool:
         return True                             # refresh state, latency and counters every tick
 
-    def compute(self, steps: Any, enable: bool) -> dict[str, Any]:
+    def compute(self, steps: Any, enable: bool, declare_home: bool = False) -> dict[str, Any]:
         link = self.link
         before = link.snapshot()
         if before.fatal is not None:
             raise before.fatal
+        self._declare_home(bool(declare_home))
         if not enable:
             self._held = False                # enable false, then true, releases an emergency stop
         elif self._held:
@@ -148,6 +164,26 @@ class SerialOut(Node):
                 "acked": snap.target_acked, "rate": rate,
                 "positions_known": health.positions_known, "events": health.events,
                 "event": "\n".join(e.text for e in events), "event_row": self._event_row(events, health.events)}
+
+    def _declare_home(self, value: bool) -> None:
+        """On declare_home's rise (false, then true; not its first value, so that a graph that starts with it
+        true homes nothing): send ``Z``; a refusal (the axes moving, the link down) is a warning."""
+        rose, self._home_seen = self._home_seen is False and value, value
+        p, self._homing = self._homing, None
+        if p is not None:
+            if not p.done.is_set():
+                self._homing = p
+            elif p.error is not None or (p.reply is not None and not p.reply.ok):
+                why = p.error if p.error is not None else f"err {p.reply.code}: {p.reply.message}"
+                self.warn(f"declare_home: the board did not take the axes' home: {why}")
+        if rose:
+            if self._homing is not None:
+                self.warn("declare_home: a declaration is still waiting for its answer: this one is not sent")
+                return
+            try:
+                self._homing = self.link.request("Z")
+            except LinkError as exc:
+                self.warn(f"declare_home: not sent: {exc}")
 
     def emergency_stop(self) -> None:
         """Stop the motors now (the protocol's ``S``: decelerate and hold) and send no target until
