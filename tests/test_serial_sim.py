@@ -136,7 +136,7 @@ def test_replug_while_moving_sends_no_target_until_homed(link):
     wait_until(lambda: link.state == "connected", what="reconnected")
     wait_until(lambda: "homing_required" in _names(link), what="homing required")
     health = link.health()
-    assert not health.healthy and not health.positions_known and "homed" in health.problem
+    assert not health.healthy and not health.positions_known and "declared at home" in health.problem
     held = link.board.steps()
     time.sleep(0.3)
     assert link.board.steps() == held                 # nothing moves after the reset
