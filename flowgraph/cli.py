@@ -361,16 +361,29 @@ def _maybe_reload(path: str, graph: Graph, state: dict[str, Any],
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
+    from .sweep import check_targets, grid_from_data, load_grid
+
     registry = _registry(args)
     bad = 0
+    grid = None
+    if getattr(args, "grid", None):
+        try:
+            grid = load_grid(args.grid)
+        except GraphValidationError as exc:
+            _print_errors(exc)
+            return 1
+        except OSError as exc:
+            print(f"{args.grid}: {exc.strerror or exc}", file=sys.stderr)
+            return 1
     for path in args.files:
         try:
             spec = read_graph(path)
             resolved = resolve(spec, registry)
             if spec.sweep:      # its targets and values too, as `flowgraph sweep` would check them first
-                from .sweep import check_targets, grid_from_data
                 check_targets(grid_from_data(spec.sweep, spec.source, filename=spec.filename, prefix=("sweep",),
                                              base_dir=spec.base_dir), resolved)
+            if grid is not None:
+                check_targets(grid, resolved)
         except GraphValidationError as exc:
             _print_errors(exc)
             bad += 1
@@ -552,6 +565,8 @@ def build_parser() -> argparse.ArgumentParser:
     v = sub.add_parser("validate", help="check graph files; print file:line:col: message for each problem")
     v.add_argument("files", nargs="+")
     v.add_argument("-q", "--quiet", action="store_true", help="print nothing for valid files")
+    v.add_argument("--grid", metavar="GRID.yaml",
+                   help="also check a sweep's grid file against each graph (its targets and values)")
     with_nodes(v)
     v.set_defaults(func=cmd_validate)
 

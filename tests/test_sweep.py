@@ -195,6 +195,22 @@ def test_validate_checks_a_sweep_sections_targets_and_values(project, capsys):
     assert cli(capsys, "validate", project / "u.yaml", "--nodes", project / "plugin.py")[0] == 0
 
 
+def test_validate_checks_a_grid_file_against_the_graph(project, capsys):
+    """`flowgraph validate g.yaml --grid grid.yaml`: the grid's own errors, and its targets and values against the
+    graph, each located in the grid file; a missing grid file is named."""
+    args = ["validate", project / "g.yaml", "--nodes", project / "plugin.py"]
+    assert cli(capsys, *args, "--grid", project / "grid.yaml")[0] == 0
+    (project / "bad.yaml").write_text("grid: product\nparams:\n  a.value: [1]\n  w.path: [3]\n  c.k: [1]\n")
+    rc, _, err = cli(capsys, *args, "--grid", project / "bad.yaml")
+    assert rc == 1 and f"{project / 'bad.yaml'}:4:" in err and "w.path: expected str" in err, err
+    assert f"{project / 'bad.yaml'}:5:3: no node 'c'" in err, err
+    (project / "shape.yaml").write_text("grid: cube\n")
+    rc, _, err = cli(capsys, *args, "--grid", project / "shape.yaml")
+    assert rc == 1 and f"{project / 'shape.yaml'}:1:" in err, err
+    rc, _, err = cli(capsys, *args, "--grid", project / "none.yaml")
+    assert rc == 1 and f"{project / 'none.yaml'}:" in err and "No such file" in err, err
+
+
 # --- running --------------------------------------------------------------------------------------
 
 def test_serial_sweep_table_errors_and_files(project, capsys):
