@@ -361,7 +361,7 @@ def _maybe_reload(path: str, graph: Graph, state: dict[str, Any],
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
-    from .sweep import check_targets, grid_from_data, load_grid
+    from .sweep import check_targets, load_grid, section_grid
 
     registry = _registry(args)
     bad = 0
@@ -379,11 +379,10 @@ def cmd_validate(args: argparse.Namespace) -> int:
         try:
             spec = read_graph(path)
             resolved = resolve(spec, registry)
-            if spec.sweep:      # its targets and values too, as `flowgraph sweep` would check them first
-                check_targets(grid_from_data(spec.sweep, spec.source, filename=spec.filename, prefix=("sweep",),
-                                             base_dir=spec.base_dir), resolved)
-            if grid is not None:
-                check_targets(grid, resolved)
+            # a sweep's targets and values too, as `flowgraph sweep` checks them first
+            for g in (section_grid(spec), grid):
+                if g is not None:
+                    check_targets(g, resolved)
         except GraphValidationError as exc:
             _print_errors(exc)
             bad += 1

@@ -63,7 +63,6 @@ import os
 import sys
 import time
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 from .atomic import atomic_path, write_atomic
@@ -224,6 +223,13 @@ def grid_from_data(data: Any, source: SourceMap | None = None, *, filename: str 
     return grid
 
 
+def section_grid(spec: Any) -> Grid | None:
+    """The grid of a graph's own ``sweep:`` section (None without one), located in the graph file."""
+    if not spec.sweep:
+        return None
+    return grid_from_data(spec.sweep, spec.source, filename=spec.filename, prefix=("sweep",), base_dir=spec.base_dir)
+
+
 def load_grid(path: str | os.PathLike[str], text: str | None = None) -> Grid:
     """Read a grid file (see the module doc); its ``out`` is relative to the working folder."""
     path = os.fspath(path)
@@ -321,6 +327,19 @@ def _redirects(graph: Any, files_dir: str) -> list[tuple[str, str, str]]:
     return found
 
 
+def _read_spec(path: str, registry: Any, param_all: Sequence[tuple[str, str, Any]]) -> Any:
+    """The graph file with the run's ``--param-all`` (``--device`` ...) overrides applied, as the sweep and each
+    of its workers read it."""
+    from .spec import read_graph
+
+    spec = read_graph(path)
+    if param_all:
+        from .cli import _apply_param_all
+        for flag, param, value in param_all:
+            _apply_param_all(spec, registry, flag, param, value)
+    return spec
+
+
 def _worker_init(config: dict[str, Any]) -> None:
     """Load the graph once in this worker (see :func:`_build`)."""
     _STATE.clear()
@@ -331,7 +350,6 @@ def _worker_init(config: dict[str, Any]) -> None:
 def _build() -> None:
     from .graph import Graph
     from .registry import Registry
-    from .spec import read_graph
 
     config = _STATE["config"]
     old = _STATE.pop("graph", None)
@@ -341,11 +359,7 @@ def _build() -> None:
         except Exception:  # noqa: BLE001
             pass
     registry = Registry.default(config["nodes"])
-    spec = read_graph(config["graph"])
-    if config["param_all"]:
-        from .cli import _apply_param_all
-        for flag, param, value in config["param_all"]:
-            _apply_param_all(spec, registry, flag, param, value)
+    spec = _read_spec(config["graph"], registry, config["param_all"])
     graph = Graph(spec, registry)
     for target, value in config["settings"]:
         graph.set(target, value)
@@ -608,23 +622,18 @@ def run_sweep(graph_path: str, grid: Grid | str | None = None, *, executor: str 
     """
     from .progress import Progress
     from .registry import Registry
-    from .spec import read_graph, resolve
+    from .spec import resolve
 
     t0 = time.perf_counter()
     graph_path = os.path.abspath(graph_path)
     nodes = [os.path.abspath(p) for p in nodes]
     registry = Registry.default(nodes)
-    spec = read_graph(graph_path)
-    if param_all:
-        from .cli import _apply_param_all
-        for flag, param, value in param_all:
-            _apply_param_all(spec, registry, flag, param, value)
+    spec = _read_spec(graph_path, registry, param_all)
     resolved = resolve(spec, registry)
     if grid is None:
-        if not spec.sweep:
+        grid = section_grid(spec)
+        if grid is None:
             raise FlowgraphError(f"{spec.filename}: no grid: give --grid GRID.yaml or a 'sweep:' section in the file")
-        grid = grid_from_data(spec.sweep, spec.source, filename=spec.filename, prefix=("sweep",),
-                              base_dir=spec.base_dir)
     elif isinstance(grid, (str, os.PathLike)):
         grid = load_grid(grid)
     check_targets(grid, resolved)
@@ -676,17 +685,17 @@ def run_sweep(graph_path: str, grid: Grid | str | None = None, *, executor: str 
     finished = {i: r for i, r in done.items() if not r.get("error")}
     todo = [i for i in range(n) if i not in finished]
     rows_by_point: dict[int, dict[str, str]] = dict(done)
-    computed = failed = 0
+    computed = 0
     exec_name = "none"
     if todo:
-        owned = not (executor is not None and not isinstance(executor, str))
+        owned = executor is None or isinstance(executor, str)     # a spec: opened here, closed here
         ex = get_executor(_executor_spec(executor, len(todo))) if owned else executor
         exec_name = repr(ex)
         config = {"graph": graph_path, "nodes": nodes, "settings": list(settings), "param_all": list(param_all),
                   "targets": grid.targets, "out_root": out_root, "files_dir": files_dir, "n_points": n}
         writer = _TableWriter(table_path, columns)
         bar = Progress(n, "sweep", done=len(finished), enabled=progress)
-        counts = {"computed": 0, "failed": 0}
+        counts = {"computed": 0}
 
         def on_result(k: int, result: Any) -> None:
             i = todo[k]
@@ -699,9 +708,7 @@ def run_sweep(graph_path: str, grid: Grid | str | None = None, *, executor: str 
             writer.row([row[c] for c in columns])
             rows_by_point[i] = row
             counts["computed"] += 1
-            bad = bool(result["error"])
-            counts["failed"] += bad
-            bar.update(failed=int(bad))
+            bar.update(failed=int(bool(result["error"])))
             if on_point is not None:
                 on_point(i, row)
 
@@ -713,7 +720,7 @@ def run_sweep(graph_path: str, grid: Grid | str | None = None, *, executor: str 
             writer.close()
             if owned:
                 ex.close()
-        computed, failed = counts["computed"], counts["failed"]
+        computed = counts["computed"]
     rows = [rows_by_point[i] for i in sorted(rows_by_point)]
     data = _csv_line(columns) + b"".join(_csv_line([r.get(c, "") for c in columns]) for r in rows)
     write_atomic(table_path, data, fsync=True)

@@ -363,11 +363,11 @@ def test_force_plot_in_the_background_never_holds_up_a_tick_and_writes_the_last_
     g = scenario(load, tmp_path, seconds=4.0, every=1.0, extra=", background: true")
     assert time.perf_counter() - start < 3.0          # 200 ticks; 4 drawings in the tick would take longer
     node = g.scheduler.instances[g.scheduler.position["plot"]]
-    assert isinstance(node._writer, ProcessWriter)
+    assert isinstance(node._out._writer, ProcessWriter)
     g.close()
     assert g.status("plot").state == "ok", g.status("plot").message
     assert png_size(tmp_path / "force_time.png") == (900, 624)
-    assert node._writes >= 1 and node._files == [str(tmp_path / "force_time.png")]
+    assert node._out.writes >= 1 and node._out.files == [str(tmp_path / "force_time.png")]
 
 
 def test_force_time_figure_shades_each_contact_and_puts_the_pretension_on_a_second_axis():

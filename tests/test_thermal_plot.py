@@ -87,7 +87,7 @@ def test_a_synthetic_run_gives_a_png_at_close(load, tmp_path, monkeypatch, drawn
     g.close()
     assert g.status("plot").state == "ok", g.status("plot").message
     path = tmp_path / "thermal.png"
-    assert node_of(g)._files == [str(path)] and node_of(g)._writes == 2
+    assert node_of(g)._out.files == [str(path)] and node_of(g)._out.writes == 2
     assert path.stat().st_size > 20_000
     assert png_size(path) == (1440, 744)
 
@@ -249,8 +249,8 @@ def test_in_the_background_the_last_run_is_written_at_close(load, tmp_path):
     g = plot_graph(load, tmp_path, every=1.0, background=True)
     feed(g, [synthetic(k) for k in range(200)])
     node = node_of(g)
-    assert isinstance(node._writer, ProcessWriter)
+    assert isinstance(node._out._writer, ProcessWriter)
     g.close()
     assert g.status("plot").state == "ok", g.status("plot").message
     assert png_size(tmp_path / "thermal.png") == (1440, 744)
-    assert node._writes >= 2 and node._files == [str(tmp_path / "thermal.png")]
+    assert node._out.writes >= 2 and node._out.files == [str(tmp_path / "thermal.png")]

@@ -26,8 +26,8 @@ import numpy as np
 
 from flowgraph.node import Input, Node, Output, Param
 
-from ..plot.background import ProcessWriter
-from ..plot.output import check_formats, new_figure, planned_files, resolve_path, save_figure
+from ..plot.background import FigureOutput
+from ..plot.output import new_figure, save_figure
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -158,9 +158,8 @@ def force_time_figure(history: Mapping[str, Any], labels: Sequence[str] | None =
     return fig
 
 
-def _draw_in_process(settings: tuple, job: tuple) -> list[str]:
-    """The drawing in a :class:`ProcessWriter` (module level: it is pickled to the worker)."""
-    target, formats, title = settings
+def _draw(target: str, formats: list[str], job: tuple, *, title: str | None) -> list[str]:
+    """Draw and save the figure, here or in the node's worker (module level: it is pickled to the worker)."""
     history, labels = job
     return save_figure(force_time_figure(history, labels, title=title), Path(target), formats)
 
@@ -189,17 +188,11 @@ class ForcePlot(Node):
         p = self.params
         if not p["every"] >= 0:
             raise ValueError(f"param 'every': must be >= 0 s, got {p['every']}")
-        self._formats = check_formats(p["formats"])
-        self._target = resolve_path(self.base_dir, p["path"])
-        self._files = planned_files(self._target, self._formats)
+        self._out = FigureOutput(self, functools.partial(_draw, title=p["title"] or None),
+                                 f"control.force_plot {self.id}")
         self._job: tuple | None = None
         self._pending = False
         self._since: float | None = None       # seconds of ticks since the last write (None: never written)
-        self._writes = 0
-        self._writer: ProcessWriter | None = None
-        if p["background"]:
-            settings = (str(self._target), self._formats, p["title"] or None)
-            self._writer = ProcessWriter(functools.partial(_draw_in_process, settings), f"control.force_plot {self.id}")
 
     def tick(self, dt: float) -> bool:
         if self._since is not None and math.isfinite(dt) and dt > 0:
@@ -207,7 +200,7 @@ class ForcePlot(Node):
         return self._due()
 
     def compute(self, history: Any, labels: Any) -> dict[str, Any]:
-        self._report_background()
+        self._out.collect()
         _history_arrays(history)                  # fail now, naming the port
         names = None if labels is None else [str(v) for v in (labels if isinstance(labels, (list, tuple, np.ndarray))
                                                                else [labels])]
@@ -215,34 +208,19 @@ class ForcePlot(Node):
         self._pending = True
         if self._since is None or self._due():
             self._flush()
-        return {"files": self._files, "writes": self._writes}
+        return {"files": self._out.files, "writes": self._out.writes}
 
     def close(self) -> None:
         if getattr(self, "_pending", False) and self._job is not None:
             self._flush()
-        if getattr(self, "_writer", None) is not None:
-            self._writer.close()
-            self._report_background()
+        if getattr(self, "_out", None) is not None:
+            self._out.close()
 
     def _due(self) -> bool:
         return self._pending and self._since is not None and self._since >= self.params["every"]
 
     def _flush(self) -> None:
         assert self._job is not None
-        if self._writer is not None:
-            self._writer.submit(self._job)
-        else:
-            history, names = self._job
-            self._files = save_figure(force_time_figure(history, names, title=self.params["title"] or None),
-                                      self._target, self._formats)
-            self._writes += 1
+        self._out.write(self._job)
         self._pending = False
         self._since = 0.0
-
-    def _report_background(self) -> None:
-        if self._writer is None:
-            return
-        done = self._writer.collect(self.warn, self._target)
-        if done:
-            self._files = done[-1]
-            self._writes += len(done)

@@ -40,8 +40,8 @@ import numpy as np
 
 from flowgraph.node import Input, Node, Output, Param
 
-from ..plot.background import ProcessWriter
-from ..plot.output import check_formats, new_figure, planned_files, resolve_path, save_figure
+from ..plot.background import FigureOutput
+from ..plot.output import new_figure, save_figure
 from ..plot.strain import ALPHA_LABEL, BETA_LABEL
 from ._readings import Clock, brief, number
 
@@ -246,9 +246,9 @@ def thermal_figure(series: Mapping[str, Any], *, title: str | None = "Thermal tr
     return fig
 
 
-def _draw_in_process(settings: tuple, job: Mapping[str, Any]) -> list[str]:
-    """The drawing in a :class:`ProcessWriter` (module level: it is pickled to the worker)."""
-    target, formats, title, window = settings
+def _draw(target: str, formats: list[str], job: Mapping[str, Any], *, title: str | None,
+          window: float) -> list[str]:
+    """Draw and save the figure, here or in the node's worker (module level: it is pickled to the worker)."""
     return save_figure(thermal_figure(job, title=title, window=window), Path(target), formats)
 
 
@@ -303,9 +303,8 @@ class ThermalPlot(Node):
             raise ValueError(f"param 'window': must be a number of seconds > 0, got {p['window']}")
         if p["max_samples"] < 1:
             raise ValueError(f"param 'max_samples': must be >= 1, got {p['max_samples']}")
-        self._formats = check_formats(p["formats"])
-        self._target = resolve_path(self.base_dir, p["path"])
-        self._files = planned_files(self._target, self._formats)
+        self._out = FigureOutput(self, functools.partial(_draw, title=p["title"] or None, window=p["window"]),
+                                 f"control.thermal_plot {self.id}")
         self._clock = Clock()
         self._samples: deque[tuple[float, float, float, float, str, float]] = deque(maxlen=p["max_samples"])
         self._pending = False
@@ -313,12 +312,6 @@ class ThermalPlot(Node):
         self._idle = 0.0                          # seconds of ticks since the last compute
         self._woken = False                       # tick() expired the node to write a pending figure
         self._last: tuple | None = None
-        self._writes = 0
-        self._writer: ProcessWriter | None = None
-        if p["background"]:
-            settings = (str(self._target), self._formats, p["title"] or None, p["window"])
-            self._writer = ProcessWriter(functools.partial(_draw_in_process, settings),
-                                         f"control.thermal_plot {self.id}")
 
     def tick(self, dt: float) -> bool:
         self._clock.tick(dt)
@@ -330,7 +323,7 @@ class ThermalPlot(Node):
 
     def compute(self, time: Any, yaw: Any, pitch: Any, temperature: Any, mode: Any,
                 off_axis: Any) -> dict[str, Any]:
-        self._report_background()
+        self._out.collect()
         t_in = number(time, "time")
         ya = number(yaw, "yaw")
         pi = number(pitch, "pitch")
@@ -342,7 +335,7 @@ class ThermalPlot(Node):
         if woken and key == self._last:             # expired by tick() alone: nothing new, write what is pending
             if self._pending:
                 self._flush()
-            return {"files": self._files, "writes": self._writes}
+            return {"files": self._out.files, "writes": self._out.writes}
         self._last = key
         _, now = self._clock.step(t_in)
         if (T is not None and _T_MIN <= T <= _T_MAX and ya is not None and pi is not None
@@ -353,14 +346,13 @@ class ThermalPlot(Node):
         if self._pending and (self._written_at is None or woken
                               or now - self._written_at >= every - 1e-9 * max(1.0, every)):   # sums of dt round
             self._flush()
-        return {"files": self._files, "writes": self._writes}
+        return {"files": self._out.files, "writes": self._out.writes}
 
     def close(self) -> None:
         if getattr(self, "_pending", False):
             self._flush()
-        if getattr(self, "_writer", None) is not None:
-            self._writer.close()
-            self._report_background()
+        if getattr(self, "_out", None) is not None:
+            self._out.close()
 
     def _series(self) -> dict[str, Any]:
         columns = list(zip(*self._samples)) if self._samples else [()] * 6
@@ -369,20 +361,6 @@ class ThermalPlot(Node):
                 "temperature": np.array(T, float), "mode": list(m), "off_axis": np.array(off, float)}
 
     def _flush(self) -> None:
-        series = self._series()
-        if self._writer is not None:
-            self._writer.submit(series)
-        else:
-            fig = thermal_figure(series, title=self.params["title"] or None, window=self.params["window"])
-            self._files = save_figure(fig, self._target, self._formats)
-            self._writes += 1
+        self._out.write(self._series())
         self._pending = False
         self._written_at = self._clock.now if self._clock.now is not None else 0.0
-
-    def _report_background(self) -> None:
-        if self._writer is None:
-            return
-        done = self._writer.collect(self.warn, self._target)
-        if done:
-            self._files = done[-1]
-            self._writes += len(done)

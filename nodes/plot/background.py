@@ -25,11 +25,14 @@ Examples
 """
 from __future__ import annotations
 
+import functools
 import threading
 from typing import Any, Callable
 
 from flowgraph import capture_warnings
 from flowgraph.worker import start_worker, stop_worker
+
+from .output import check_formats, planned_files, resolve_path
 
 __all__ = ["BackgroundWriter", "ProcessWriter"]
 
@@ -216,3 +219,46 @@ class ProcessWriter:
             self._in_flight, self._waiting = False, None
             return False
         return True
+
+
+class FigureOutput:
+    """A figure node's images: where they go (its ``path`` and ``formats`` params), what has been written,
+    and, with its ``background`` param true, the :class:`ProcessWriter` that draws them.
+
+    ``write(target, formats, job)`` draws ``job`` and saves it, returning the files written; it runs here, or
+    in the worker (so it must be picklable: a module-level function, or a :func:`functools.partial` of one).
+    ``files`` are the images' absolute paths (planned ones until the first write), ``writes`` how many
+    drawings finished.
+    """
+
+    def __init__(self, node: Any, write: Callable[[str, list[str], Any], list[str]], name: str):
+        self._node = node
+        self.formats = check_formats(node.params["formats"])
+        self.target = resolve_path(node.base_dir, node.params["path"])
+        self.files: list[str] = planned_files(self.target, self.formats)
+        self.writes = 0
+        self._write = functools.partial(write, str(self.target), self.formats)
+        self._writer = ProcessWriter(self._write, name) if node.params["background"] else None
+
+    def write(self, job: Any) -> None:
+        """Draw ``job`` and save it: here, or submitted to the worker (replacing a job not drawn yet)."""
+        if self._writer is not None:
+            self._writer.submit(job)
+        else:
+            self.files = self._write(job)
+            self.writes += 1
+
+    def collect(self) -> None:
+        """The background drawings finished since the last call; their warnings and failure as the node's."""
+        if self._writer is None:
+            return
+        done = self._writer.collect(self._node.warn, self.target)
+        if done:
+            self.files = done[-1]
+            self.writes += len(done)
+
+    def close(self) -> None:
+        """Finish the drawing in flight (and the one waiting), stop the worker, collect."""
+        if self._writer is not None:
+            self._writer.close()
+            self.collect()
