@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import flowgraph
 from flowgraph_nodes.live import protocol as sp
@@ -185,6 +187,25 @@ def test_motion_is_speed_and_acceleration_limited():
     assert a.steps == 3000 and vmax <= 4000.0
     # trapezoid: 0.2 s up, 0.2 s down, (3000 - 800) / 4000 s cruise
     assert t == pytest.approx(0.4 + 2200 / 4000, abs=0.02)
+
+
+@settings(max_examples=150, deadline=None)
+@given(target=st.integers(-20000, 20000), start=st.integers(-20000, 20000),
+       dts=st.lists(st.floats(1e-5, 0.2), min_size=1, max_size=60))
+def test_motion_never_passes_its_target_whatever_the_callers_timing(target, start, dts):
+    """A mock thread woken late (any dt up to 0.2 s) moves as the firmware's 1 ms planner: never past the target."""
+    a = Axis(pos=float(start), target=target)
+    lo, hi = min(start, target), max(start, target)
+    for dt in dts * 20:
+        a.update(dt)
+        assert lo <= a.pos <= hi, (a.pos, a.vel)
+        assert abs(a.vel) <= a.max_speed
+        if not a.moving:
+            break
+    if a.moving:
+        for _ in range(2000):
+            a.update(0.05)
+    assert a.steps == target and a.vel == 0.0 and not a.moving
 
 
 def test_stop_and_emergency_stop(board, make_link):

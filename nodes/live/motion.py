@@ -6,6 +6,11 @@ and by the braking distance, replanned at every update from its current state, s
 comes back.  The mock board (:mod:`.mockboard`) advances three of them; the firmware's planner
 (``firmware/README.md``, "Motion") does the same on the board.
 
+The plan is remade every :data:`PLAN_PERIOD` (1 ms, as the firmware's main loop), whatever the
+caller's ``dt``: a mock thread that a loaded machine wakes 50 ms late advances 50 planned
+milliseconds, not one long step whose braking it could not resolve (it used to arrive with speed
+to spare and overshoot its target, past the travel limit, by a few steps).
+
 Examples
 --------
 >>> a = Axis(target=100)
@@ -19,7 +24,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["Axis"]
+__all__ = ["Axis", "PLAN_PERIOD"]
+
+#: seconds between replans, as the firmware's main loop (``firmware/README.md``, "Motion")
+PLAN_PERIOD = 0.001
 
 
 @dataclass
@@ -52,13 +60,22 @@ class Axis:
         return int(round(self.pos + math.copysign(d, self.vel)))
 
     def update(self, dt: float) -> None:
-        """Advance by ``dt``: accelerate toward the target, brake so as to stop on it (no overshoot).
+        """Advance by ``dt`` in replans of at most :data:`PLAN_PERIOD` (an axis at rest costs nothing)."""
+        if dt <= 0 or not self.moving:
+            return
+        n = max(1, math.ceil(dt / PLAN_PERIOD - 1e-9))
+        sub = dt / n
+        for _ in range(n):
+            self._replan(sub)
+            if not self.moving:
+                return
+
+    def _replan(self, dt: float) -> None:
+        """One replan over ``dt``: accelerate toward the target, brake so as to stop on it (no overshoot).
 
         The braking speed is the discrete one: from ``k a dt`` the axis stops after
         ``a dt^2 k (k + 1) / 2``, so ``k = (sqrt(8 |d| / (a dt^2) + 1) - 1) / 2`` for a distance ``d``.
         """
-        if dt <= 0:
-            return
         d = self.target - self.pos
         adt = self.accel * dt
         if abs(d) < 0.5 and abs(self.vel) <= adt:
