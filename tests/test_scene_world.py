@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 import textwrap
 
 import numpy as np
@@ -200,6 +202,18 @@ def test_the_sensors_look_from_the_reached_pose():
     w = World(noise=False)                       # the default plate, underside 0.45 m up
     r = w.sense([0, 0, 0])
     assert r.distance == pytest.approx(0.30) and r.reported == pytest.approx(0.30, abs=0.0015) and not r.contact
+
+
+@pytest.mark.slow
+def test_a_world_loads_its_compiled_ray_query_in_the_thread_that_makes_it():
+    """A board's thread must not be the first to need the kernel: it would take (or wait on) numba's compiler
+    lock while the graph's first tick compiles, and answer late enough to time out."""
+    code = ("from flowgraph_nodes.live import scene, world\n"
+            "assert not scene._moller_trumbore.signatures\n"
+            "world.World()\n"
+            "assert scene._moller_trumbore.signatures, 'not loaded'\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
 
 
 # ------------------------------------------------------------------------------------------ one world

@@ -137,6 +137,10 @@ class World:
         # its field of rays more often than that (0: at every reading)
         self.thermometer_period = float(thermometer_period)
         self._temperature: tuple[float, float] | None = None     # (time, degC)
+        # load the compiled ray query now, in the thread that makes the world: the first one, in a board's
+        # thread, took numba's compiler lock for some 0.1 s, or waited on it while the graph's first tick
+        # compiled its own kernels, and the board's replies came late enough to time out
+        self.scene.raycast(np.zeros(3), np.array([0.0, 0.0, 1.0]))
 
     @property
     def obstacles(self) -> list[Obstacle]:
